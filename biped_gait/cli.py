@@ -1,0 +1,120 @@
+"""Command line: ``biped-gait synthesize | figures`` (also ``python -m biped_gait``).
+
+Exit status 0 on success, 2 when the parameters are invalid or infeasible (the
+validation message goes to stderr), 1 on other errors.
+"""
+
+import argparse
+import json
+import sys
+from typing import List, Optional
+
+from biped_gait.exceptions import BipedGaitError
+from biped_gait.parameters import (default_parameters, GaitParameters, parse_value,
+                                   PARAMETER_SPECS, read_parameter_file)
+from biped_gait.robot import load_robot
+from biped_gait.synthesis import GaitReport, synthesize
+
+
+def _parameters(args: argparse.Namespace) -> GaitParameters:
+    params = default_parameters()
+    if args.params_file:
+        params = GaitParameters.from_mapping(read_parameter_file(args.params_file), params)
+    changes = {}
+    for item in args.set or []:
+        name, sep, value = item.partition('=')
+        if not sep:
+            raise argparse.ArgumentTypeError(f'--set expects NAME=VALUE, got {item!r}')
+        changes[name.strip()] = parse_value(name.strip(), value)
+    return GaitParameters.from_mapping(changes, params)
+
+
+def format_report(report: GaitReport) -> str:
+    """Human-readable report of a synthesised gait."""
+    r = report
+    lines = [
+        'biped_gait: synthesised gait',
+        f'  T_m                   {r.t_m:10.4f} s',
+        f'  V_h1 / V_h2           {r.v_h1:10.4f} / {r.v_h2:.4f} m/s',
+        f'  stability margin      {r.stability_margin:10.4f} m  (upper bound S_L/4 = '
+        f'{r.parameters["step_length"] / 4:.4f} m)',
+        f'  mean speed            {r.mean_speed:10.4f} m/s',
+        f'  impact velocity jump  {r.impact_velocity_jump:10.3g} rad/s',
+        f'  peak joint torque     {r.peak_joint_torque:10.3f} N m',
+        f'  max friction ratio    {r.max_friction_ratio:10.4f}  (mu = '
+        f'{r.parameters["friction_coefficient"]:g})',
+        f'  min normal force      {r.min_normal_force:10.2f} N',
+        '  peak torques          ' + ', '.join(
+            f'{k} {v:.2f}' for k, v in r.peak_torques.items()),
+        '  swing x_a(t) a = ' + ', '.join(f'{c:.6g}' for c in r.swing_a),
+        '  swing y_a(t) b = ' + ', '.join(f'{c:.6g}' for c in r.swing_b),
+        '  hip x_hs(t)  c = ' + ', '.join(f'{c:.6g}' for c in r.hip_c),
+        '  hip x_hd(t)  d = ' + ', '.join(f'{c:.6g}' for c in r.hip_d),
+        '  parameters:',
+    ]
+    for name, value in r.parameters.items():
+        spec = PARAMETER_SPECS[name]
+        lines.append(f'    {name:26s} {value:<10.6g} {spec.unit:4s} ({spec.symbol})'
+                     if not isinstance(value, str) else f'    {name:26s} {value}')
+    return '\n'.join(lines)
+
+
+def _cmd_synthesize(args: argparse.Namespace) -> int:
+    result = synthesize(_parameters(args), load_robot(args.robot))
+    if args.json:
+        print(json.dumps(result.report.as_dict(), indent=2))
+    else:
+        print(format_report(result.report))
+    return 0
+
+
+def _cmd_figures(args: argparse.Namespace) -> int:
+    from biped_gait.figures import write_figures
+    result = synthesize(_parameters(args), load_robot(args.robot))
+    for path in write_figures(result.gait, args.out):
+        print(path)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``biped-gait``."""
+    parser = argparse.ArgumentParser(prog='biped-gait', description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest='command', required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument('--params-file', help='ROS 2 params file (gait_server: ros__parameters)')
+        p.add_argument('--set', action='append', metavar='NAME=VALUE',
+                       help='override one parameter (repeatable); names: '
+                       + ', '.join(PARAMETER_SPECS))
+        p.add_argument('--robot', default=None, help="robot name or YAML path (default 'paper')")
+
+    p_syn = sub.add_parser('synthesize', help='synthesise a gait and print its report')
+    common(p_syn)
+    p_syn.add_argument('--json', action='store_true', help='print one JSON object')
+    p_syn.set_defaults(func=_cmd_synthesize)
+    p_fig = sub.add_parser('figures', help="write the paper's figures 3-6 and more as PNG")
+    common(p_fig)
+    p_fig.add_argument('--out', default='figures', help='output directory')
+    p_fig.set_defaults(func=_cmd_figures)
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point of ``biped-gait``."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except argparse.ArgumentTypeError as err:
+        print(f'biped-gait: error: {err}', file=sys.stderr)
+        return 2
+    except BipedGaitError as err:
+        print(f'biped-gait: {type(err).__name__}: {err}', file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as err:
+        print(f'biped-gait: error: {err}', file=sys.stderr)
+        return 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

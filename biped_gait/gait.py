@@ -1,0 +1,210 @@
+"""Gait assembly: joint profiles of a full cycle (two steps, legs exchanged).
+
+A step is single support (t in [0, T_S)) then double support ([T_S, T_S + T_D)),
+in the step frame (origin at the stance tip). After double support the front leg
+becomes the stance leg: links are relabelled 1<->5, 2<->4 and the origin moves
+S_L/2 forward. Step 0 of a cycle has the left leg in stance, step 1 the right.
+World frame: x forward, y up, origin at the stance tip of step 0 of cycle 0.
+Positions [m], angles [rad], times [s], forces [N], torques [N m].
+"""
+
+from dataclasses import dataclass
+from typing import Dict
+
+import numpy as np
+
+from biped_gait.dynamics import Dynamics
+from biped_gait.hip import HipTrajectory
+from biped_gait import inverse_dynamics
+from biped_gait.joints import joint_positions, Phase, SELECTION, SupportLeg
+from biped_gait.kinematics import com_kinematics, leg_ik, leg_rates
+from biped_gait.parameters import GaitParameters
+from biped_gait.robot import RobotModel
+from biped_gait.swing import SwingTrajectory
+from biped_gait.zmp import zmp_from_links
+
+
+def _readonly(array: np.ndarray) -> np.ndarray:
+    array = np.ascontiguousarray(array)
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True)
+class StepMotion:
+    """Kinematics of one step in its own frame at step times ``t`` (all (N, ...)).
+
+    theta, dtheta, ddtheta are the paper's absolute angles theta_1..theta_5 and
+    their analytic time derivatives; hip and swing_tip (N, 2) positions.
+    """
+
+    t: np.ndarray
+    phase: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
+    ddtheta: np.ndarray
+    hip: np.ndarray
+    swing_tip: np.ndarray
+
+
+def step_motion(swing: SwingTrajectory, hip: HipTrajectory, step_length: float,
+                robot: RobotModel, t: np.ndarray) -> StepMotion:
+    """Joint profiles by inverse kinematics (eq 24) at step times t in [0, T_S + T_D]."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    ts = swing.duration
+    single = t < ts
+    tau = np.where(single, t, t - ts)
+    hip_p, hip_v, hip_a = (np.where(single[:, None], hip.single(tau, k), hip.double(tau, k))
+                           for k in range(3))
+    front = np.array([step_length / 2, 0.0])
+    tip_p, tip_v, tip_a = (np.where(single[:, None], swing.position(tau, k),
+                                    front if k == 0 else 0.0) for k in range(3))
+    l1, l2 = robot.shank, robot.thigh
+    th1, th2 = leg_ik(hip_p, l1, l2, 'stance leg')
+    th5, th4 = leg_ik(hip_p - tip_p, l1, l2, 'swing leg')
+    w12, dw12 = leg_rates(th1, th2, hip_v, hip_a, l1, l2)
+    w54, dw54 = leg_rates(th5, th4, hip_v - tip_v, hip_a - tip_a, l1, l2)
+    zero = np.zeros_like(t)
+    theta = np.stack([th1, th2, zero, th4, th5], -1)
+    dtheta = np.stack([w12[:, 0], w12[:, 1], zero, w54[:, 1], w54[:, 0]], -1)
+    ddtheta = np.stack([dw12[:, 0], dw12[:, 1], zero, dw54[:, 1], dw54[:, 0]], -1)
+    phase = np.where(single, Phase.SINGLE_SUPPORT, Phase.DOUBLE_SUPPORT).astype(np.int8)
+    return StepMotion(t, phase, theta, dtheta, ddtheta, hip_p, tip_p)
+
+
+@dataclass(frozen=True)
+class GaitSamples:
+    """A gait sampled at times ``time`` [s] (from the start of cycle 0).
+
+    Joint arrays (N, 6) follow :data:`biped_gait.joints.JOINT_NAMES`; 2-D points
+    (N, 2) are world (x forward, y up); ``theta`` (N, 5) are the paper's angles of
+    the current step's stance/swing labelling.
+    """
+
+    time: np.ndarray
+    step: np.ndarray
+    stance: np.ndarray
+    phase: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
+    ddtheta: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    efforts: np.ndarray
+    hip: np.ndarray
+    com: np.ndarray
+    zmp: np.ndarray
+    stance_tip: np.ndarray
+    swing_tip: np.ndarray
+    left_tip: np.ndarray
+    right_tip: np.ndarray
+    grf_left: np.ndarray
+    grf_right: np.ndarray
+
+    def __len__(self) -> int:
+        """Number of samples."""
+        return len(self.time)
+
+
+def evaluate_step(gait: 'Gait', t: np.ndarray) -> Dict[str, np.ndarray]:
+    """Kinematics and dynamics of one step (left leg in stance) at step times t.
+
+    Returns a dict of arrays in the step frame: 'motion' (StepMotion), 'tau'
+    (N, 6) joint torques for left stance, 'rear_force'/'front_force' (N, 2) on
+    the stance/swing tips, 'zmp' (N,), 'com' (N, 2).
+    """
+    motion = step_motion(gait.swing, gait.hip, gait.parameters.step_length, gait.robot, t)
+    single = motion.phase == Phase.SINGLE_SUPPORT
+    dyn = gait.dynamics
+    pos, _, acc = com_kinematics(motion.theta, motion.dtheta, motion.ddtheta, gait.robot)
+    tau = np.zeros((len(motion.t), 6))
+    rear = np.zeros((len(motion.t), 2))
+    front = np.zeros((len(motion.t), 2))
+    for mask, solver in ((single, inverse_dynamics.single_support),
+                         (~single, inverse_dynamics.double_support)):
+        if np.any(mask):
+            tau[mask], rear[mask], front[mask] = solver(
+                dyn, motion.theta[mask], motion.dtheta[mask], motion.ddtheta[mask],
+                SupportLeg.LEFT, acc[mask])
+    com = np.einsum('i,nik->nk', gait.robot.mass, pos) / gait.robot.total_mass
+    return {'motion': motion, 'tau': tau, 'rear_force': rear, 'front_force': front,
+            'zmp': zmp_from_links(pos, acc, motion.ddtheta, gait.robot), 'com': com}
+
+
+_MIRROR = np.array([3, 4, 5, 0, 1, 2])
+
+
+@dataclass(frozen=True)
+class Gait:
+    """A synthesised gait: parameters with V_h1, V_h2 resolved, and its polynomials.
+
+    Built by :func:`biped_gait.synthesis.synthesize`, which validates it.
+    """
+
+    parameters: GaitParameters
+    robot: RobotModel
+    swing: SwingTrajectory
+    hip: HipTrajectory
+    dynamics: Dynamics
+
+    @property
+    def step_duration(self) -> float:
+        """T_S + T_D [s]."""
+        return self.parameters.single_support_duration + self.parameters.double_support_duration
+
+    @property
+    def cycle_duration(self) -> float:
+        """Two steps [s]."""
+        return 2 * self.step_duration
+
+    @property
+    def step_advance(self) -> float:
+        """World distance the stance tip (and the body) moves per step, S_L/2 [m]."""
+        return self.parameters.step_length / 2
+
+    def sample(self, time: np.ndarray) -> GaitSamples:
+        """Sample at any times [s] >= 0 from the start of cycle 0 (steps repeat)."""
+        time = np.atleast_1d(np.asarray(time, dtype=float))
+        step = np.floor(time / self.step_duration + 1e-12).astype(np.int64)
+        local = np.clip(time - step * self.step_duration, 0.0, self.step_duration)
+        ev = evaluate_step(self, local)
+        motion = ev['motion']
+        right = (step % 2) == 1
+        left_sel, right_sel = SELECTION[SupportLeg.LEFT], SELECTION[SupportLeg.RIGHT]
+
+        def joints(values: np.ndarray) -> np.ndarray:
+            return np.where(right[:, None], values @ right_sel.T, values @ left_sel.T)
+
+        tau = np.where(right[:, None], ev['tau'][:, _MIRROR], ev['tau'])
+        offset = np.stack([step * self.step_advance, np.zeros_like(local)], -1)
+        stance_tip = offset
+        swing_tip = motion.swing_tip + offset
+        rear, front = ev['rear_force'], ev['front_force']
+        return GaitSamples(
+            time=_readonly(time), step=_readonly(step),
+            stance=_readonly(right.astype(np.int8)), phase=_readonly(motion.phase),
+            theta=_readonly(motion.theta), dtheta=_readonly(motion.dtheta),
+            ddtheta=_readonly(motion.ddtheta),
+            positions=_readonly(joints(motion.theta)),
+            velocities=_readonly(joints(motion.dtheta)),
+            accelerations=_readonly(joints(motion.ddtheta)),
+            efforts=_readonly(tau),
+            hip=_readonly(motion.hip + offset), com=_readonly(ev['com'] + offset),
+            zmp=_readonly(ev['zmp'] + offset[:, 0]),
+            stance_tip=_readonly(stance_tip), swing_tip=_readonly(swing_tip),
+            left_tip=_readonly(np.where(right[:, None], swing_tip, stance_tip)),
+            right_tip=_readonly(np.where(right[:, None], stance_tip, swing_tip)),
+            grf_left=_readonly(np.where(right[:, None], front, rear)),
+            grf_right=_readonly(np.where(right[:, None], rear, front)))
+
+    def sample_cycle(self, rate: float) -> GaitSamples:
+        """One full cycle (two steps) sampled at ``rate`` [Hz], end excluded."""
+        count = int(round(self.cycle_duration * rate))
+        return self.sample(np.arange(count) / rate)
+
+    def joint_positions_at_step_start(self) -> np.ndarray:
+        """Joint positions (6,) at t = 0 (left stance, start of single support)."""
+        motion = step_motion(self.swing, self.hip, self.parameters.step_length, self.robot,
+                             np.zeros(1))
+        return joint_positions(motion.theta[0], SupportLeg.LEFT)

@@ -1,0 +1,182 @@
+"""Choice of V_h1 and V_h2 that maximises the double-support stability margin.
+
+Section 2.3 (5) of the paper grids V_h1, V_h2 and keeps the pair whose double
+support ZMP stays farthest from the ends of the support segment [0, S_L/2]. The
+margin depends on V_h1, V_h2 only through x_hd(t) (in double support the tips
+are fixed, the torso upright and y_h = H_h, so the posture is a function of x_hd).
+Here the search is a deterministic zoomed grid: a coarse grid over the allowed
+range, then repeated finer grids around the best pair, every candidate evaluated
+in one vectorised batch; pairs whose hip leaves the leg reach in single or double
+support are discarded.
+"""
+
+from typing import Tuple
+
+import numpy as np
+
+from biped_gait.exceptions import InfeasibleGaitError
+from biped_gait.kinematics import com_kinematics, leg_ik, leg_rates
+from biped_gait.parameters import GaitParameters, PARAMETER_SPECS
+from biped_gait.polynomial import evaluate
+from biped_gait.robot import RobotModel
+from biped_gait.swing import SwingTrajectory
+from biped_gait.zmp import segment_margin
+
+#: Samples of double support per candidate in the search (ends included).
+SEARCH_SAMPLES = 13
+#: Coarse grid size per velocity, zoom grid size, and number of zoom levels.
+COARSE, FINE, LEVELS = 13, 7, 4
+#: Points of the ZMP table over the hip positions met in double support.
+TABLE_POINTS = 257
+_SS_SAMPLES = 25
+
+
+def _hermite_rows(x0: float, v0: np.ndarray, x1: float, v1: np.ndarray,
+                  duration: float) -> np.ndarray:
+    """Cubic coefficients (C, 4) for vectors of end velocities (see hip.hermite_cubic)."""
+    t, dx = duration, x1 - x0
+    return np.stack([np.full(v0.shape, x0), v0, (3 * dx - (2 * v0 + v1) * t) / t ** 2,
+                     (-2 * dx + (v0 + v1) * t) / t ** 3], -1)
+
+
+def _powers(t: np.ndarray, derivative: int) -> np.ndarray:
+    """(4, n) matrix P with coeffs (C, 4) @ P = the cubics' derivative at times t."""
+    return np.stack([evaluate(np.eye(4)[k], t, derivative) for k in range(4)], 0)
+
+
+class DoubleSupportZmp:
+    """ZMP in double support as a function of the hip motion x, x', x''.
+
+    With both tips fixed, y_h = H_h and the torso upright, theta' = u(x) x' and
+    theta'' = u(x) x'' + beta(x) x'^2, so the ZMP is a ratio of functions that
+    are linear in x'' and x'^2:
+    x_zmp = (N0 + N1 x'' + N2 x'^2) / (D0 + D1 x'' + D2 x'^2).
+    The six functions of x are computed exactly on a grid and interpolated.
+    """
+
+    def __init__(self, params: GaitParameters, robot: RobotModel, x_lo: float,
+                 x_hi: float, points: int = TABLE_POINTS) -> None:
+        """Tabulate N0..N2, D0..D2 on ``points`` hip positions in [x_lo, x_hi] [m]."""
+        self.x = np.linspace(x_lo, x_hi, points)
+        n = len(self.x)
+        hip = np.stack([self.x, np.full(n, params.hip_height)], -1)
+        front = np.array([params.step_length / 2, 0.0])
+        l1, l2 = robot.shank, robot.thigh
+        th1, th2 = leg_ik(hip, l1, l2, check=False)
+        th5, th4 = leg_ik(hip - front, l1, l2, check=False)
+        one = np.tile([1.0, 0.0], (n, 1))
+        zero = np.zeros((n, 2))
+        u12, b12 = leg_rates(th1, th2, one, zero, l1, l2)     # x' = 1, x'' = 0
+        u54, b54 = leg_rates(th5, th4, one, zero, l1, l2)
+        z = np.zeros(n)
+        theta = np.stack([th1, th2, z, th4, th5], -1)
+        u = np.stack([u12[:, 0], u12[:, 1], z, u54[:, 1], u54[:, 0]], -1)
+        beta = np.stack([b12[:, 0], b12[:, 1], z, b54[:, 1], b54[:, 0]], -1)
+        pos, _, acc_x2 = com_kinematics(theta, u, beta, robot)     # acceleration per x'^2
+        _, _, acc_xdd = com_kinematics(theta, z[:, None] * u, u, robot)   # per x''
+        m, g = robot.mass, robot.gravity
+        self.n0 = g * (pos[..., 0] @ m)
+        self.d0 = np.full(n, g * robot.total_mass)
+        self.n1 = (pos[..., 0] * acc_xdd[..., 1] - pos[..., 1] * acc_xdd[..., 0]) @ m \
+            - u @ robot.inertia
+        self.d1 = acc_xdd[..., 1] @ m
+        self.n2 = (pos[..., 0] * acc_x2[..., 1] - pos[..., 1] * acc_x2[..., 0]) @ m \
+            - beta @ robot.inertia
+        self.d2 = acc_x2[..., 1] @ m
+
+        self._tables = np.stack([self.n0, self.n1, self.n2, self.d0, self.d1, self.d2])
+
+    def __call__(self, x: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """ZMP x [m] (step frame) for hip position x, velocity v, acceleration a."""
+        step = self.x[1] - self.x[0]
+        pos = np.clip((x - self.x[0]) / step, 0.0, len(self.x) - 1.000001)
+        i = pos.astype(np.intp)
+        w = pos - i
+        f = self._tables[:, i] * (1.0 - w) + self._tables[:, i + 1] * w
+        v2 = v * v
+        return (f[0] + f[1] * a + f[2] * v2) / (f[3] + f[4] * a + f[5] * v2)
+
+
+class MarginSearch:
+    """Vectorised evaluation of the double-support margin of (V_h1, V_h2) pairs."""
+
+    def __init__(self, params: GaitParameters, robot: RobotModel,
+                 swing: SwingTrajectory) -> None:
+        """Precompute what does not depend on V_h1, V_h2."""
+        self.p, self.robot = params, robot
+        self.t_ds = np.linspace(0.0, params.double_support_duration, SEARCH_SAMPLES)
+        self.t_ss = np.linspace(0.0, params.single_support_duration, _SS_SAMPLES)
+        self.powers_ds = [_powers(self.t_ds, k) for k in range(3)]
+        self.powers_ss = _powers(self.t_ss, 0)
+        self.tip_ss = swing.position(self.t_ss)
+        self.table = None
+
+    def margins(self, v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
+        """Margin [m] of each pair (C,), -inf where a posture leaves the leg reach."""
+        p, robot = self.p, self.robot
+        d = _hermite_rows(p.hip_offset_double, v2, p.step_length / 2 - p.hip_offset_single,
+                          v1, p.double_support_duration)
+        x, v, a = (d @ powers for powers in self.powers_ds)
+        c = _hermite_rows(-p.hip_offset_single, v1, p.hip_offset_double, v2,
+                          p.single_support_duration)
+        x_ss = c @ self.powers_ss
+        h = p.hip_height
+        front = p.step_length / 2
+        reach2, min2 = robot.leg_reach ** 2, robot.leg_min_reach ** 2
+
+        def reachable(dx: np.ndarray, dy) -> np.ndarray:
+            r2 = dx * dx + dy * dy
+            return np.all((r2 < reach2) & (r2 >= min2), -1)
+
+        ok = (reachable(x, h) & reachable(x - front, h) & reachable(x_ss, h)
+              & reachable(x_ss - self.tip_ss[:, 0], h - self.tip_ss[:, 1]))
+        if not np.any(ok):
+            return np.full(v1.shape, -np.inf)
+        if self.table is None:
+            lo, hi = float(np.min(x[ok])), float(np.max(x[ok]))
+            pad = 0.02 + 0.5 * (hi - lo)
+            self.table = DoubleSupportZmp(p, robot, lo - pad, hi + pad)
+        inside = ok & (np.min(x, -1) >= self.table.x[0]) & (np.max(x, -1) <= self.table.x[-1])
+        zmp = self.table(x, v, a)
+        margin = np.min(segment_margin(zmp, 0.0, front), -1)
+        return np.where(inside & np.isfinite(margin), margin, -np.inf)
+
+
+def optimise_hip_velocities(params: GaitParameters, robot: RobotModel,
+                            swing: SwingTrajectory) -> Tuple[float, float, float]:
+    """V_h1, V_h2 [m/s] (given ones kept) and the search's DS margin [m].
+
+    Raises:
+        InfeasibleGaitError: no pair in the allowed range keeps every posture reachable.
+    """
+    specs = (PARAMETER_SPECS['hip_velocity_start'], PARAMETER_SPECS['hip_velocity_junction'])
+    fixed = (params.hip_velocity_start, params.hip_velocity_junction)
+    upper = [min(s.maximum, 4.0 * params.mean_speed + 0.5) for s in specs]
+    lo = np.array([s.minimum if f is None else f for s, f in zip(specs, fixed)])
+    hi = np.array([u if f is None else f for u, f in zip(upper, fixed)])
+    best, best_margin = None, -np.inf
+    search = MarginSearch(params, robot, swing)
+    size = COARSE
+    for _ in range(LEVELS):
+        axes = [np.linspace(lo[i], hi[i], size if hi[i] > lo[i] else 1) for i in range(2)]
+        g1, g2 = np.meshgrid(*axes, indexing='ij')
+        with np.errstate(all='ignore'):         # unreachable candidates give nan, masked
+            margins = search.margins(g1.ravel(), g2.ravel())
+        k = int(np.argmax(margins))
+        if margins[k] > best_margin:
+            best, best_margin = (float(g1.ravel()[k]), float(g2.ravel()[k])), float(margins[k])
+        if best is None:
+            break
+        steps = [(hi[i] - lo[i]) / max(len(axes[i]) - 1, 1) for i in range(2)]
+        bounds = np.array([[s.minimum, s.maximum] for s in specs])
+        lo = np.array([max(bounds[i, 0], best[i] - steps[i]) if fixed[i] is None else lo[i]
+                       for i in range(2)])
+        hi = np.array([min(bounds[i, 1], best[i] + steps[i]) if fixed[i] is None else hi[i]
+                       for i in range(2)])
+        size = FINE
+    if best is None or not np.isfinite(best_margin):
+        raise InfeasibleGaitError(
+            ['hip_velocity_start', 'hip_velocity_junction', 'hip_height', 'hip_offset_single',
+             'hip_offset_double'],
+            'no hip velocities keep every posture within the leg reach')
+    return best[0], best[1], best_margin

@@ -1,0 +1,1 @@
+"""ROS 2 adapters (rclpy) over the numpy core."""

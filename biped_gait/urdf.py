@@ -1,0 +1,212 @@
+"""URDF of the planar five-link biped, generated from a :class:`~biped_gait.robot.RobotModel`.
+
+The checked-in ``urdf/biped.urdf`` is the output of ``python -m biped_gait.urdf``
+for ``config/robot.yaml``; ``test/test_urdf.py`` keeps the two equal.
+
+Frames (ROS axes: x forward, y left, z up; the paper's step frame has x forward,
+y up, so the paper's y is the URDF's z):
+
+* ``base_link``: at the hip point; carries the torso (the torso extends along +z
+  from the hip, its CoM at ``z = +com``).
+* ``left_thigh`` / ``right_thigh``: at the hips, ``y = +/-0.09`` m from
+  ``base_link``; the thigh extends along -z to the knee at ``z = -l_thigh``.
+* ``left_shank`` / ``right_shank``: at the knees; the shank extends along -z to
+  the point foot at ``z = -l_shank``.
+* ``left_foot`` / ``right_foot``: at the tips (point feet), massless.
+
+The paper's CoM offsets are measured from each link's lower joint (thigh: from
+the knee, shank: from the tip), so a leg link's CoM is at ``z = -(length - com)``
+in its own frame. Each link's moment of inertia about the sagittal axis is the
+paper's value; the other two principal moments are set to the same value so the
+inertia tensor is physically valid (they play no part in planar motion).
+
+All six joints are revolute about ``0 1 0`` (+y, left). A positive rotation about
++y turns +z towards +x, so with the torso pitch theta_3 as the base orientation,
+a link's absolute angle (paper convention: positive when its upper end is ahead
+of its lower end) is the sum of the joint positions above it plus theta_3. Hence
+(see :mod:`biped_gait.joints`, which implements this map as
+:func:`~biped_gait.joints.joint_positions`):
+
+==============  ===================  ===================
+joint           left leg in stance   right leg in stance
+==============  ===================  ===================
+``left_hip``    theta_2 - theta_3    theta_4 - theta_3
+``left_knee``   theta_1 - theta_2    theta_5 - theta_4
+``left_ankle``  -theta_1             -theta_5
+``right_hip``   theta_4 - theta_3    theta_2 - theta_3
+``right_knee``  theta_5 - theta_4    theta_1 - theta_2
+``right_ankle`` -theta_5             -theta_1
+==============  ===================  ===================
+
+The ankle position keeps the foot frame level (its z axis vertical). The knee is
+positive when bent forward, as :mod:`biped_gait.joints` states.
+
+Joint limits, efforts and velocities are not from the paper: they are generous
+bounds for visualisation and simulation (hip and ankle within +/-1.6 rad, knee
+within [0, 2.6] rad, 200 N m, 30 rad/s).
+"""
+
+import argparse
+import sys
+from typing import List, Optional, Sequence, Tuple
+from xml.sax.saxutils import quoteattr
+
+from biped_gait.robot import load_robot, RobotModel
+
+#: Lateral distance of each hip from ``base_link`` [m] (not from the paper: the model is planar).
+HIP_HALF_WIDTH = 0.09
+
+#: Joint limits [rad] (lower, upper) per joint kind (not from the paper).
+JOINT_LIMITS = {'hip': (-1.6, 1.6), 'knee': (0.0, 2.6), 'ankle': (-1.6, 1.6)}
+
+#: Effort [N m] and velocity [rad/s] limits of every joint (not from the paper).
+JOINT_EFFORT = 200.0
+JOINT_VELOCITY = 30.0
+
+_LEG_RADIUS = 0.025       # m, visual only
+_FOOT_RADIUS = 0.02       # m, visual only
+_TORSO_SIZE = (0.08, 0.16)  # m (x, y), visual only
+
+# Indices into the RobotModel arrays (paper links, 0-based).
+_SHANK, _THIGH, _TORSO = 0, 1, 2
+
+
+def _num(value: float) -> str:
+    """Format a number for the URDF: 9 significant digits, no trailing noise."""
+    text = f'{float(value):.9g}'
+    return '0' if text == '-0' else text
+
+
+def _xyz(x: float, y: float, z: float) -> str:
+    return f'{_num(x)} {_num(y)} {_num(z)}'
+
+
+def _inertial(mass: float, inertia: float, z: float) -> List[str]:
+    i = _num(inertia)
+    return [
+        '    <inertial>',
+        f'      <origin xyz="{_xyz(0, 0, z)}" rpy="0 0 0"/>',
+        f'      <mass value="{_num(mass)}"/>',
+        f'      <inertia ixx="{i}" ixy="0" ixz="0" iyy="{i}" iyz="0" izz="{i}"/>',
+        '    </inertial>',
+    ]
+
+
+def _visual(z: float, geometry: str, material: str) -> List[str]:
+    return [
+        '    <visual>',
+        f'      <origin xyz="{_xyz(0, 0, z)}" rpy="0 0 0"/>',
+        f'      <geometry>{geometry}</geometry>',
+        f'      <material name="{material}"/>',
+        '    </visual>',
+    ]
+
+
+def _link(name: str, body: List[str]) -> List[str]:
+    return [f'  <link name="{name}">', *body, '  </link>']
+
+
+def _joint(name: str, parent: str, child: str, xyz: Tuple[float, float, float],
+           limits: Tuple[float, float]) -> List[str]:
+    return [
+        f'  <joint name="{name}" type="revolute">',
+        f'    <parent link="{parent}"/>',
+        f'    <child link="{child}"/>',
+        f'    <origin xyz="{_xyz(*xyz)}" rpy="0 0 0"/>',
+        '    <axis xyz="0 1 0"/>',
+        f'    <limit lower="{_num(limits[0])}" upper="{_num(limits[1])}"'
+        f' effort="{_num(JOINT_EFFORT)}" velocity="{_num(JOINT_VELOCITY)}"/>',
+        '  </joint>',
+    ]
+
+
+def _leg(side: str, robot: RobotModel) -> List[str]:
+    """Links and joints of one leg; ``side`` is 'left' (+y) or 'right' (-y)."""
+    y = HIP_HALF_WIDTH if side == 'left' else -HIP_HALF_WIDTH
+    thigh_l, thigh_d = float(robot.length[_THIGH]), float(robot.com[_THIGH])
+    shank_l, shank_d = float(robot.length[_SHANK]), float(robot.com[_SHANK])
+    color = 'leg_left' if side == 'left' else 'leg_right'
+    lines = _joint(f'{side}_hip', 'base_link', f'{side}_thigh', (0.0, y, 0.0),
+                   JOINT_LIMITS['hip'])
+    lines += _link(f'{side}_thigh', [
+        *_inertial(robot.mass[_THIGH], robot.inertia[_THIGH], -(thigh_l - thigh_d)),
+        *_visual(-thigh_l / 2, f'<cylinder radius="{_num(_LEG_RADIUS)}"'
+                 f' length="{_num(thigh_l)}"/>', color),
+    ])
+    lines += _joint(f'{side}_knee', f'{side}_thigh', f'{side}_shank', (0.0, 0.0, -thigh_l),
+                    JOINT_LIMITS['knee'])
+    lines += _link(f'{side}_shank', [
+        *_inertial(robot.mass[_SHANK], robot.inertia[_SHANK], -(shank_l - shank_d)),
+        *_visual(-shank_l / 2, f'<cylinder radius="{_num(_LEG_RADIUS)}"'
+                 f' length="{_num(shank_l)}"/>', color),
+    ])
+    lines += _joint(f'{side}_ankle', f'{side}_shank', f'{side}_foot', (0.0, 0.0, -shank_l),
+                    JOINT_LIMITS['ankle'])
+    lines += _link(f'{side}_foot', _visual(
+        0.0, f'<sphere radius="{_num(_FOOT_RADIUS)}"/>', 'foot'))
+    return lines
+
+
+def generate_urdf(robot: RobotModel) -> str:
+    """URDF (XML text) of the five-link biped described by ``robot``.
+
+    Args:
+        robot: masses [kg], inertias [kg m^2], lengths [m] and CoM offsets [m];
+            the stance-side thigh (index 1), shank (index 0) and the torso
+            (index 2) are used for both legs.
+
+    Returns:
+        The URDF document, ending in a newline. Frames and joints are described
+        in the module docstring.
+    """
+    torso_l, torso_d = float(robot.length[_TORSO]), float(robot.com[_TORSO])
+    lines = [
+        '<?xml version="1.0"?>',
+        '<!-- Generated by `python -m biped_gait.urdf` from the robot model: do not edit. -->',
+        '<!-- Planar five-link biped (x forward, y left, z up); joints turn about +y. -->',
+        f'<robot name={quoteattr(robot.name)}>',
+        '  <material name="torso"><color rgba="0.35 0.45 0.75 1"/></material>',
+        '  <material name="leg_left"><color rgba="0.85 0.45 0.2 1"/></material>',
+        '  <material name="leg_right"><color rgba="0.3 0.7 0.4 1"/></material>',
+        '  <material name="foot"><color rgba="0.2 0.2 0.2 1"/></material>',
+    ]
+    box = _xyz(_TORSO_SIZE[0], _TORSO_SIZE[1], torso_l)
+    lines += _link('base_link', [
+        *_inertial(robot.mass[_TORSO], robot.inertia[_TORSO], torso_d),
+        *_visual(torso_l / 2, f'<box size="{box}"/>', 'torso'),
+    ])
+    lines += _leg('left', robot)
+    lines += _leg('right', robot)
+    lines.append('</robot>')
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Write the URDF of a robot to standard output or a file.
+
+    Args:
+        argv: command-line arguments (default: ``sys.argv[1:]``).
+
+    Returns:
+        The process exit code (0 on success).
+    """
+    parser = argparse.ArgumentParser(
+        prog='python -m biped_gait.urdf',
+        description='Print the URDF of the five-link biped (e.g. > urdf/biped.urdf).')
+    parser.add_argument('--robot', default=None,
+                        help='robot name (config/robots/<name>.yaml) or YAML path;'
+                        ' default: config/robot.yaml')
+    parser.add_argument('--output', '-o', default=None,
+                        help='write to this file instead of standard output')
+    args = parser.parse_args(argv)
+    text = generate_urdf(load_robot(args.robot))
+    if args.output:
+        with open(args.output, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
