@@ -10,8 +10,8 @@ import sys
 from typing import List, Optional
 
 from biped_gait.exceptions import BipedGaitError
-from biped_gait.parameters import (default_parameters, GaitParameters, parse_value,
-                                   PARAMETER_SPECS, read_parameter_file)
+from biped_gait.parameters import (default_parameters, GaitParameters, PARAMETER_SPECS,
+                                   parse_value, read_parameter_file)
 from biped_gait.robot import load_robot
 from biped_gait.synthesis import GaitReport, synthesize
 

@@ -61,13 +61,13 @@ class Dynamics:
 
     def forward_single(self, theta: np.ndarray, dtheta: np.ndarray,
                        torque: np.ndarray) -> np.ndarray:
-        """theta'' of (A1) in single support for generalised forces ``torque``."""
+        """Accelerations theta'' of (A1) in single support for generalised forces ``torque``."""
         rhs = torque - self.coriolis(theta, dtheta) - self.gravity(theta)
         return np.linalg.solve(self.mass_matrix(theta), rhs[..., None])[..., 0]
 
     def forward_double(self, theta: np.ndarray, dtheta: np.ndarray,
                        torque: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """theta'' and multipliers lambda of (A2): both tips pinned.
+        """Accelerations theta'' and multipliers lambda of (A2): both tips pinned.
 
         lambda = -(J D^-1 J^T)^-1 (J D^-1 (T - H - G) + J_dot theta') is the
         ground force on the swing (front) tip [N], in the step frame.
@@ -85,7 +85,7 @@ class Dynamics:
         return d_inv_free + np.einsum('...ij,...j->...i', d_inv_jt, lam), lam
 
     def impact(self, theta: np.ndarray, dtheta_minus: np.ndarray) -> np.ndarray:
-        """theta'+ after a plastic double impact (A3): both tips at rest after it.
+        """Velocities theta'+ after a plastic double impact, eq (A3): both tips then at rest.
 
         theta'+ = theta'- + D^-1 J^T (J D^-1 J^T)^-1 (-J theta'-).
         """
@@ -101,7 +101,7 @@ class Dynamics:
         return 0.5 * np.einsum('...j,...jk,...k->...', dtheta, self.mass_matrix(theta), dtheta)
 
     def potential_energy(self, theta: np.ndarray) -> np.ndarray:
-        """g sum_i m_i y_i [J], stance tip at height 0."""
+        """Potential energy g sum_i m_i y_i [J], stance tip at height 0."""
         return self.robot.gravity * unit(theta)[..., 1] @ self._weights
 
     def lagrangian(self, theta: np.ndarray, dtheta: np.ndarray) -> np.ndarray:

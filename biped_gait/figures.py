@@ -16,8 +16,8 @@ from biped_gait.gait import evaluate_step, Gait, GaitSamples
 from biped_gait.joints import JOINT_NAMES, Phase
 from biped_gait.kinematics import points
 
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402  (backend first)
+matplotlib.use('Agg')                          # before pyplot: no display needed
+plt = __import__('matplotlib.pyplot', fromlist=['pyplot'])
 
 _RATE = 500.0
 
@@ -53,8 +53,11 @@ def fig3b(gait: Gait, ax) -> None:
 
 
 def leg_angles(samples: GaitSamples) -> np.ndarray:
-    """Absolute angles (N, 5) of the physical links: left shank, left thigh, torso,
-    right thigh, right shank (the paper's theta_1..theta_5 in left stance)."""
+    """Absolute angles (N, 5) of the physical links.
+
+    Order: left shank, left thigh, torso, right thigh, right shank (the paper's
+    theta_1..theta_5 in left stance).
+    """
     right = samples.stance.astype(bool)[:, None]
     return np.where(right, samples.theta[:, ::-1], samples.theta)
 

@@ -13,9 +13,9 @@ from typing import Dict
 
 import numpy as np
 
+from biped_gait import inverse_dynamics
 from biped_gait.dynamics import Dynamics
 from biped_gait.hip import HipTrajectory
-from biped_gait import inverse_dynamics
 from biped_gait.joints import joint_positions, Phase, SELECTION, SupportLeg
 from biped_gait.kinematics import com_kinematics, leg_ik, leg_rates
 from biped_gait.parameters import GaitParameters

@@ -67,9 +67,14 @@ def solve_hip(step_length: float, single_duration: float, double_duration: float
     """Solve eqs (16)-(23) for c_i and d_i given V_h1 and V_h2.
 
     Args:
-        step_length: S_L [m]. single_duration: T_S [s]. double_duration: T_D [s].
-        height: H_h [m]. offset_single: S_s0 [m]. offset_double: S_D0 [m].
-        v_start: V_h1 [m/s]. v_junction: V_h2 [m/s].
+        step_length: S_L [m].
+        single_duration: T_S [s].
+        double_duration: T_D [s].
+        height: H_h [m].
+        offset_single: S_s0 [m].
+        offset_double: S_D0 [m].
+        v_start: V_h1 [m/s].
+        v_junction: V_h2 [m/s].
     """
     # (16) x_hs(0) = -S_s0, (18) x_hs'(0) = V_h1, (20) x_hs(T_S) = S_D0, (22) x_hs'(T_S) = V_h2
     c = hermite_cubic(-offset_single, v_start, offset_double, v_junction, single_duration)

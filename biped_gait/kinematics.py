@@ -27,7 +27,7 @@ def unit(theta: np.ndarray) -> np.ndarray:
 
 
 def unit_derivative(theta: np.ndarray) -> np.ndarray:
-    """d e / d theta = (cos theta, -sin theta), shape (..., 2)."""
+    """Derivative de/dtheta = (cos theta, -sin theta), shape (..., 2)."""
     return np.stack([np.cos(theta), -np.sin(theta)], -1)
 
 
@@ -100,13 +100,13 @@ def points(theta: np.ndarray, robot: RobotModel,
         dict with 'stance_tip', 'stance_knee', 'hip', 'head', 'swing_knee', 'swing_tip'.
     """
     e = unit(theta)
-    l = robot.length
+    length = robot.length
     tip = np.broadcast_to(np.asarray(origin, dtype=float), e.shape[:-2] + (2,))
-    knee = tip + l[0] * e[..., 0, :]
-    hip = knee + l[1] * e[..., 1, :]
-    head = hip + l[2] * e[..., 2, :]
-    swing_knee = hip - l[3] * e[..., 3, :]
-    swing_tip = swing_knee - l[4] * e[..., 4, :]
+    knee = tip + length[0] * e[..., 0, :]
+    hip = knee + length[1] * e[..., 1, :]
+    head = hip + length[2] * e[..., 2, :]
+    swing_knee = hip - length[3] * e[..., 3, :]
+    swing_tip = swing_knee - length[4] * e[..., 4, :]
     return {'stance_tip': tip, 'stance_knee': knee, 'hip': hip, 'head': head,
             'swing_knee': swing_knee, 'swing_tip': swing_tip}
 

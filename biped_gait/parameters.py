@@ -86,11 +86,11 @@ _SPECS = (
                   'Hip ahead of the stance tip at the start of double support S_D0 (eq 20).',
                   -0.6, 0.6),
     ParameterSpec('hip_velocity_start', 'V_h1', 'm/s',
-                  "Hip velocity at the start (and end) of a step V_h1 (eqs 18-19); "
-                  "'auto' maximises the double-support ZMP margin.", 0.0, 3.0, auto=True),
+                  'Hip velocity at the start (and end) of a step V_h1 (eqs 18-19); '
+                  '"auto" maximises the double-support ZMP margin.', 0.0, 3.0, auto=True),
     ParameterSpec('hip_velocity_junction', 'V_h2', 'm/s',
-                  "Hip velocity at touchdown V_h2 (eqs 22-23); "
-                  "'auto' maximises the double-support ZMP margin.", 0.0, 3.0, auto=True),
+                  'Hip velocity at touchdown V_h2 (eqs 22-23); '
+                  '"auto" maximises the double-support ZMP margin.', 0.0, 3.0, auto=True),
     ParameterSpec('friction_coefficient', 'mu', '-',
                   'Tip-ground friction coefficient mu: |F_x/F_y| < mu (Section 2.1).',
                   0.05, 2.0),

@@ -90,22 +90,22 @@ class RobotModel:
 
     def com_coefficients(self) -> np.ndarray:
         """Matrix K (5x5): CoM of link i = sum_j K[i, j] e(theta_j), stance tip at 0."""
-        l, d = self.length, self.com
+        ln, d = self.length, self.com
         k = np.zeros((5, 5))
         k[0, 0] = d[0]
-        k[1, :2] = l[0], d[1]
-        k[2, :3] = l[0], l[1], d[2]
-        k[3, :2] = l[0], l[1]
-        k[3, 3] = -(l[3] - d[3])
-        k[4, :2] = l[0], l[1]
-        k[4, 3] = -l[3]
-        k[4, 4] = -(l[4] - d[4])
+        k[1, :2] = ln[0], d[1]
+        k[2, :3] = ln[0], ln[1], d[2]
+        k[3, :2] = ln[0], ln[1]
+        k[3, 3] = -(ln[3] - d[3])
+        k[4, :2] = ln[0], ln[1]
+        k[4, 3] = -ln[3]
+        k[4, 4] = -(ln[4] - d[4])
         return k
 
     def tip_coefficients(self) -> np.ndarray:
         """Vector k (5,): swing tip = sum_j k[j] e(theta_j), stance tip at 0."""
-        l = self.length
-        return np.array([l[0], l[1], 0.0, -l[3], -l[4]])
+        ln = self.length
+        return np.array([ln[0], ln[1], 0.0, -ln[3], -ln[4]])
 
     # -- loading --------------------------------------------------------------
     @classmethod
@@ -128,8 +128,11 @@ class RobotModel:
 
 
 def robot_path(robot: Optional[str] = None) -> Path:
-    """Resolve a robot name or path: None or 'paper' -> config/robot.yaml,
-    another name -> config/robots/<name>.yaml, else a file path."""
+    """Resolve a robot name or path to its YAML file.
+
+    None or 'paper' -> config/robot.yaml; another name -> config/robots/<name>.yaml;
+    else an existing file path.
+    """
     if robot is None or robot in ('', 'paper', 'paper_five_link'):
         return config_path('robot.yaml')
     candidate = share_dir() / 'config' / 'robots' / f'{robot}.yaml'

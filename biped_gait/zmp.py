@@ -17,7 +17,7 @@ from biped_gait.robot import RobotModel
 
 def zmp_x(theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray,
           robot: RobotModel) -> np.ndarray:
-    """x of the ZMP [m] in the step frame, shape (...)."""
+    """Horizontal position of the ZMP [m] in the step frame, shape (...)."""
     pos, _, acc = com_kinematics(theta, dtheta, ddtheta, robot)
     return zmp_from_links(pos, acc, ddtheta, robot)
 

@@ -9,7 +9,7 @@ from biped_gait.synthesis import synthesize
 
 @pytest.fixture(scope='session')
 def robot():
-    """The paper's robot (Table I)."""
+    """Return the five-link model of Table I."""
     return load_robot()
 
 

@@ -83,7 +83,8 @@ def test_double_support_multipliers_satisfy_constraint(dyn, robot):
 def test_tip_jacobian_matches_fk(robot):
     """J theta' equals the finite-difference velocity of the swing tip."""
     th, w, h = POSTURES[5], RATES[5], 1e-6
-    fd = (points(th + h * w, robot)['swing_tip'] - points(th - h * w, robot)['swing_tip']) / (2 * h)
+    tip = [points(th + s * h * w, robot)['swing_tip'] for s in (1, -1)]
+    fd = (tip[0] - tip[1]) / (2 * h)
     assert np.max(np.abs(swing_tip_jacobian(th, robot) @ w - fd)) <= 1e-8
 
 
