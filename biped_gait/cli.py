@@ -44,6 +44,9 @@ def format_report(report: GaitReport) -> str:
         f'  max friction ratio    {r.max_friction_ratio:10.4f}  (mu = '
         f'{r.parameters["friction_coefficient"]:g})',
         f'  min normal force      {r.min_normal_force:10.2f} N',
+        f'  mechanical work       {r.mechanical_work:10.3f} J per step',
+        f'  cost of transport     {r.cost_of_transport:10.4f}',
+        '  peak powers [W]       ' + ', '.join(f'{k} {v:.1f}' for k, v in r.peak_powers.items()),
         '  peak torques          ' + ', '.join(
             f'{k} {v:.2f}' for k, v in r.peak_torques.items()),
         '  swing x_a(t) a = ' + ', '.join(f'{c:.6g}' for c in r.swing_a),
@@ -54,7 +57,8 @@ def format_report(report: GaitReport) -> str:
     ]
     for name, value in r.parameters.items():
         spec = PARAMETER_SPECS[name]
-        lines.append(f'    {name:26s} {value:<10.6g} {spec.unit:4s} ({spec.symbol})'
+        auto = ' (auto)' if name in r.chosen else ''
+        lines.append(f'    {name:26s} {value:<10.6g} {spec.unit:4s} ({spec.symbol}){auto}'
                      if not isinstance(value, str) else f'    {name:26s} {value}')
     return '\n'.join(lines)
 

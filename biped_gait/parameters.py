@@ -78,13 +78,14 @@ _SPECS = (
     ParameterSpec('swing_clearance_x', 'S_m', 'm',
                   'x of the swing tip at maximum clearance S_m (eq 4).', -0.6, 0.6),
     ParameterSpec('hip_height', 'H_h', 'm',
-                  'Constant hip height H_h (eqs 14-15).', 0.05, 1.2),
+                  'Constant hip height H_h (eqs 14-15); "auto" is chosen for the largest '
+                  'double-support margin (see open_parameters).', 0.05, 1.2, auto=True),
     ParameterSpec('hip_offset_single', 'S_s0', 'm',
-                  'Hip behind the stance tip at the start of single support S_s0 (eq 16).',
-                  -0.6, 0.6),
+                  'Hip behind the stance tip at the start of single support S_s0 (eq 16); '
+                  '"auto" as for hip_height.', -0.6, 0.6, auto=True),
     ParameterSpec('hip_offset_double', 'S_D0', 'm',
-                  'Hip ahead of the stance tip at the start of double support S_D0 (eq 20).',
-                  -0.6, 0.6),
+                  'Hip ahead of the stance tip at the start of double support S_D0 (eq 20); '
+                  '"auto" as for hip_height.', -0.6, 0.6, auto=True),
     ParameterSpec('hip_velocity_start', 'V_h1', 'm/s',
                   'Hip velocity at the start (and end) of a step V_h1 (eqs 18-19); '
                   '"auto" maximises the double-support ZMP margin.', 0.0, 3.0, auto=True),
@@ -105,8 +106,9 @@ class GaitParameters:
     """A complete, individually range-checked set of gait parameters.
 
     Lengths in metres, times in seconds, velocities in m/s, in the step frame of
-    the paper (origin at the stance tip, x forward, y up). ``hip_velocity_start``
-    and ``hip_velocity_junction`` are None when they are to be optimised.
+    the paper (origin at the stance tip, x forward, y up). Parameters whose spec
+    allows 'auto' (V_h1, V_h2, H_h, S_s0, S_D0) are None when the library is to
+    choose them.
     """
 
     step_length: float
@@ -114,9 +116,9 @@ class GaitParameters:
     double_support_duration: float
     swing_clearance: float
     swing_clearance_x: float
-    hip_height: float
-    hip_offset_single: float
-    hip_offset_double: float
+    hip_height: Optional[float]
+    hip_offset_single: Optional[float]
+    hip_offset_double: Optional[float]
     hip_velocity_start: Optional[float]
     hip_velocity_junction: Optional[float]
     friction_coefficient: float

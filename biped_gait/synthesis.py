@@ -18,12 +18,15 @@ from biped_gait.exceptions import InfeasibleGaitError
 from biped_gait.gait import evaluate_step, Gait
 from biped_gait.hip import solve_hip
 from biped_gait.hip_velocity import optimise_hip_velocities
-from biped_gait.joints import JOINT_NAMES, Phase
+from biped_gait.energetics import energetics
+from biped_gait.open_parameters import choose_open_parameters, OPEN
+from biped_gait.joints import JOINT_NAMES, joint_positions, Phase, SupportLeg
 from biped_gait.parameters import GaitParameters
 from biped_gait.robot import load_robot, RobotModel
 from biped_gait.swing import solve_swing
 from biped_gait.zmp import friction_ratio, segment_margin
 
+_MIRROR = [3, 4, 5, 0, 1, 2]      # left <-> right joints (JOINT_NAMES order)
 #: Samples per second used to validate a step and compute the report.
 VALIDATION_RATE = 1000.0
 
@@ -43,8 +46,12 @@ class GaitReport:
         peak_torques: joint name -> max |tau| over a cycle [N m].
         max_friction_ratio: max |F_x/F_y| over tips in contact [-].
         min_normal_force: min F_y over tips in contact [N].
+        mechanical_work: sum_j int |tau_j q_j'| dt over one step [J].
+        cost_of_transport: mechanical work / (M g S_L/2) [-].
+        peak_powers: joint name -> max |tau q'| over a cycle [W].
         swing_a, swing_b, hip_c, hip_d: polynomial coefficients (ascending, t in s).
         parameters: the resolved parameters.
+        chosen: the parameters given as 'auto' and the values chosen for them.
     """
 
     t_m: float
@@ -57,11 +64,15 @@ class GaitReport:
     peak_torques: Dict[str, float]
     max_friction_ratio: float
     min_normal_force: float
+    mechanical_work: float
+    cost_of_transport: float
+    peak_powers: Dict[str, float]
     swing_a: Tuple[float, ...]
     swing_b: Tuple[float, ...]
     hip_c: Tuple[float, ...]
     hip_d: Tuple[float, ...]
     parameters: Dict[str, float] = field(default_factory=dict)
+    chosen: Dict[str, float] = field(default_factory=dict)
 
     def as_dict(self) -> Dict[str, object]:
         """JSON-ready dict (the CLI's ``--json`` layout)."""
@@ -72,9 +83,12 @@ class GaitReport:
             'peak_joint_torque': self.peak_joint_torque, 'peak_torques': dict(self.peak_torques),
             'max_friction_ratio': self.max_friction_ratio,
             'min_normal_force': self.min_normal_force,
+            'mechanical_work': self.mechanical_work,
+            'cost_of_transport': self.cost_of_transport, 'peak_powers': dict(self.peak_powers),
             'swing': {'a': list(self.swing_a), 'b': list(self.swing_b)},
             'hip': {'c': list(self.hip_c), 'd': list(self.hip_d)},
             'parameters': dict(self.parameters),
+            'chosen': dict(self.chosen),
         }
 
 
@@ -95,12 +109,19 @@ def synthesize(params: GaitParameters, robot: Optional[RobotModel] = None,
     """
     robot = robot or load_robot()
     p = params
+    chosen: Dict[str, float] = {}
+    if any(getattr(p, name) is None for name in OPEN):
+        chosen = choose_open_parameters(p, robot)
+        p = replace(p, **chosen)
     check_postures(p, robot)
     swing = solve_swing(p.step_length, p.single_support_duration, p.swing_clearance,
                         p.swing_clearance_x)
     v1, v2 = p.hip_velocity_start, p.hip_velocity_junction
     if v1 is None or v2 is None:
         v1, v2, _ = optimise_hip_velocities(p, robot, swing)
+        chosen.update({name: v for name, v, given in (
+            ('hip_velocity_start', v1, p.hip_velocity_start),
+            ('hip_velocity_junction', v2, p.hip_velocity_junction)) if given is None})
     resolved = replace(p, hip_velocity_start=v1, hip_velocity_junction=v2)
     hip = solve_hip(p.step_length, p.single_support_duration, p.double_support_duration,
                     p.hip_height, p.hip_offset_single, p.hip_offset_double, v1, v2)
@@ -110,7 +131,8 @@ def synthesize(params: GaitParameters, robot: Optional[RobotModel] = None,
     t = np.linspace(0.0, gait.step_duration, count + 1)
     t = np.union1d(t, [p.single_support_duration])
     ev = evaluate_step(gait, t)
-    return SynthesisResult(gait=gait, report=_validate(gait, ev))
+    report = replace(_validate(gait, ev), chosen=dict(chosen))
+    return SynthesisResult(gait=gait, report=report)
 
 
 def check_postures(p: GaitParameters, robot: RobotModel) -> None:
@@ -177,7 +199,12 @@ def _validate(gait: Gait, ev: Dict[str, np.ndarray]) -> GaitReport:
     before = motion.dtheta[touchdown]
     after = gait.dynamics.impact(motion.theta[touchdown], before)
     peaks = np.abs(ev['tau']).max(axis=0)
-    peaks = np.maximum(peaks, peaks[[3, 4, 5, 0, 1, 2]])     # a cycle has both stances
+    peaks = np.maximum(peaks, peaks[_MIRROR])     # a cycle has both stances
+    energy = energetics(motion.t, ev['tau'], joint_positions(motion.dtheta, SupportLeg.LEFT),
+                        JOINT_NAMES, gait.robot.total_mass, gait.robot.gravity,
+                        p.step_length / 2)
+    powers = np.array([energy.peak_power[n] for n in JOINT_NAMES])
+    powers = np.maximum(powers, powers[_MIRROR])
     return GaitReport(
         t_m=gait.swing.t_m, v_h1=float(p.hip_velocity_start),
         v_h2=float(p.hip_velocity_junction), stability_margin=margin,
@@ -185,6 +212,8 @@ def _validate(gait: Gait, ev: Dict[str, np.ndarray]) -> GaitReport:
         peak_joint_torque=float(peaks.max()),
         peak_torques={name: float(v) for name, v in zip(JOINT_NAMES, peaks)},
         max_friction_ratio=max_ratio, min_normal_force=min_normal,
+        mechanical_work=energy.work, cost_of_transport=energy.cost_of_transport,
+        peak_powers={name: float(v) for name, v in zip(JOINT_NAMES, powers)},
         swing_a=tuple(map(float, gait.swing.a)), swing_b=tuple(map(float, gait.swing.b)),
         hip_c=tuple(map(float, gait.hip.c)), hip_d=tuple(map(float, gait.hip.d)),
         parameters=p.as_dict())
