@@ -100,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     common(p_fig)
     p_fig.add_argument('--out', default='figures', help='output directory')
     p_fig.set_defaults(func=_cmd_figures)
+    from biped_gait.sweep import add_sweep_parser      # here: sweep imports this module
+    add_sweep_parser(sub)
     return parser
 
 

@@ -49,6 +49,12 @@ ArrayLike = Union[float, np.ndarray]
 #: Indices in JOINT_NAMES of the hips and knees (the joints acting in double support).
 _HIP_KNEE = (0, 1, 3, 4)
 
+#: theta = ANGLES[stance] @ q (5x6): absolute angles of joint positions, torso pitch 0
+#: (:func:`~biped_gait.joints.absolute_angles`, linear in q; rates and accelerations alike).
+ANGLES = {leg: absolute_angles(np.eye(6), 0.0, leg).T for leg in SupportLeg}
+for _a in ANGLES.values():
+    _a.setflags(write=False)
+
 
 def _readonly(values, shape: Tuple[int, ...], name: str) -> np.ndarray:
     array = np.array(np.broadcast_to(np.asarray(values, dtype=float), shape))
@@ -170,9 +176,8 @@ class TrackingController:
     def setpoint_angles(self, setpoint: Setpoint,
                         stance: SupportLeg) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """theta_d, theta_d', theta_d'' (5,) of a setpoint in ``stance`` labelling (torso 0)."""
-        return (absolute_angles(setpoint.positions, 0.0, stance),
-                absolute_angles(setpoint.velocities, 0.0, stance),
-                absolute_angles(setpoint.accelerations, 0.0, stance))
+        a = ANGLES[stance]
+        return a @ setpoint.positions, a @ setpoint.velocities, a @ setpoint.accelerations
 
     def feedforward(self, setpoint: Setpoint, stance: SupportLeg,
                     double_support: bool) -> np.ndarray:
@@ -197,7 +202,8 @@ class TrackingController:
             feedforward: the setpoint whose effort is fed forward (default:
                 ``setpoint``), e.g. the setpoint at the middle of a hold interval.
         """
-        th_d, dth_d, _ = self.setpoint_angles(setpoint, stance)
+        a = ANGLES[stance]
+        th_d, dth_d = a @ setpoint.positions, a @ setpoint.velocities
         tau = self.feedforward(setpoint if feedforward is None else feedforward, stance,
                                double_support)
         g = self.gains

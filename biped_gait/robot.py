@@ -143,6 +143,15 @@ def robot_path(robot: Optional[str] = None) -> Path:
     raise RobotModelError('robot', f'no robot named {robot!r} (looked for {candidate})')
 
 
+#: Robot presets shipped in config/: name -> (robot YAML, URDF file name).
+ROBOT_URDFS = {'paper_five_link': 'biped.urdf', 'rabbit': 'rabbit.urdf'}
+
+
+def urdf_file(robot: RobotModel) -> Path:
+    """The checked-in URDF of a preset robot (urdf/biped.urdf for the paper's)."""
+    return share_dir() / 'urdf' / ROBOT_URDFS.get(robot.name, f'{robot.name}.urdf')
+
+
 def load_robot(robot: Optional[str] = None) -> RobotModel:
     """Load a robot by name or path (see :func:`robot_path`)."""
     return RobotModel.from_yaml(robot_path(robot))

@@ -48,12 +48,13 @@ Joint limits are not modelled (the URDF's are generous bounds).
 
 from dataclasses import dataclass, field
 import enum
+import math
 from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
-from biped_gait.controller import ControllerGains, Setpoint, TrackingController
+from biped_gait.controller import ANGLES, ControllerGains, Setpoint, TrackingController
 from biped_gait.dynamics import Dynamics
 from biped_gait.exceptions import SimulationError
 from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions,
@@ -283,7 +284,7 @@ class HybridSimulator:
 
     def planned_swing_height(self, setpoint: Setpoint) -> float:
         """Height [m] of the swing tip above the stance tip in a setpoint (current labelling)."""
-        return float(self._k @ np.cos(absolute_angles(setpoint.positions, 0.0, self.stance)))
+        return float(self._k @ np.cos(ANGLES[self.stance] @ setpoint.positions))
 
     # -- dynamics ------------------------------------------------------------------
     def _accel(self, theta: np.ndarray, dtheta: np.ndarray, tgen: np.ndarray,
@@ -427,7 +428,7 @@ class HybridSimulator:
         double = self.mode == ContactMode.DOUBLE
         tgen = self._b[self.stance, self.mode] @ self.torque
         acc, lam = self._accel(self.theta, self.dtheta, tgen, double)
-        if not np.all(np.isfinite(acc)) or not np.all(np.isfinite(self.theta)):
+        if not math.isfinite(float(acc.sum() + self.dtheta.sum())):
             raise SimulationError(t, 'state or acceleration not finite')
         if self._check_contacts(acc, lam, setpoints, events):
             if self.fallen:

@@ -250,9 +250,8 @@ class Hold:
         positions: joint positions (6,) [rad].
         efforts: static joint torques (6,) [N m].
         com: centre of mass (2,), world [m]; the ZMP is its x.
-        stance: stance leg of the step that would come next.
-        step_parity: 0 if the next step has the left leg in stance, else 1.
-        stance_tip: world x of that stance tip [m].
+        step_parity: stance leg of the step that comes next (0: left, 1: right).
+        stance_tip: world x of that step's stance tip [m].
     """
 
     positions: np.ndarray
@@ -310,13 +309,16 @@ class Blend:
     def evaluate(self, ticks: np.ndarray) -> Tuple[np.ndarray, ...]:
         """Offsets (pos, vel, acc) (N, 6) and CoM offset (N, 2) at ``ticks``."""
         s = np.clip((np.asarray(ticks) - self.start_tick) / self.rate, 0.0, self.duration)
+        active = (s < self.duration)[:, None]
         powers = s[:, None] ** np.arange(6)
         c = self.coefficients
-        pos = powers @ c
-        vel = powers[:, :5] @ (c[1:] * np.arange(1, 6)[:, None])
-        acc = powers[:, :4] @ (c[2:] * np.array([2.0, 6.0, 12.0, 20.0])[:, None])
+        pos = np.where(active, powers @ c, 0.0)
+        vel = np.where(active, powers[:, :5] @ (c[1:] * np.arange(1, 6)[:, None]), 0.0)
+        acc = np.where(active, powers[:, :4] @ (c[2:] * np.array([2.0, 6.0, 12.0, 20.0])[:, None]),
+                       0.0)
         u = s / self.duration
-        com = (1.0 - u ** 3 * (10 - 15 * u + 6 * u ** 2))[:, None] * self.com0
+        com = np.where(active, (1.0 - u ** 3 * (10 - 15 * u + 6 * u ** 2))[:, None] * self.com0,
+                       0.0)
         return pos, vel, acc, com
 
 
@@ -432,7 +434,10 @@ class GaitStream:
             return None
         self._cut(earliest)
         track = self.segments[-1].source
-        assert isinstance(track, GaitTrack)
+        if isinstance(track, Hold):            # a start at ``earliest`` was just cut
+            self._append(earliest, self._resume(prepared, earliest, track.step_parity,
+                                                track.stance_tip))
+            return earliest
         tick, step = track.next_boundary(earliest)
         self._append(tick, self._resume(prepared, tick, step % 2, track.stance_origin(step)))
         return tick
@@ -448,7 +453,8 @@ class GaitStream:
         self.running = False
         self._cut(earliest)
         track = self.segments[-1].source
-        assert isinstance(track, GaitTrack)
+        if isinstance(track, Hold):            # a start at ``earliest`` was just cut
+            return self.segments[-1].start_tick
         tick, step = track.next_boundary(earliest)
         before = self.setpoints(tick, 1)
         hold = self._hold(track, tick, step, before)

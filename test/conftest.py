@@ -7,10 +7,14 @@ from biped_gait.robot import load_robot
 from biped_gait.synthesis import synthesize
 
 
-@pytest.fixture(scope='session')
-def robot():
-    """Return the five-link model of Table I."""
-    return load_robot()
+#: Robot presets the whole suite runs over: the paper's (Table I) and a RABBIT-like one.
+ROBOTS = ('paper', 'rabbit')
+
+
+@pytest.fixture(scope='session', params=ROBOTS)
+def robot(request):
+    """Return each preset five-link model in turn."""
+    return load_robot(request.param)
 
 
 @pytest.fixture(scope='session')

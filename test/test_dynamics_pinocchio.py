@@ -11,15 +11,15 @@ import pytest
 from biped_gait.dynamics import Dynamics
 from biped_gait.joints import joint_positions, SELECTION, SupportLeg
 from biped_gait.kinematics import points, unit_derivative
-from biped_gait.resources import urdf_path
+from biped_gait.robot import urdf_file
 
 pin = pytest.importorskip('pinocchio')
 
 
 @pytest.fixture(scope='module')
-def model():
-    """Pinocchio model of urdf/biped.urdf with a free-flyer root."""
-    return pin.buildModelFromUrdf(str(urdf_path()), pin.JointModelFreeFlyer())
+def model(robot):
+    """Pinocchio model of the robot's checked-in URDF with a free-flyer root."""
+    return pin.buildModelFromUrdf(str(urdf_file(robot)), pin.JointModelFreeFlyer())
 
 
 def _pin_state(model, theta, robot, stance):

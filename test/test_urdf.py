@@ -7,21 +7,14 @@ import numpy as np
 import pytest
 
 from biped_gait.joints import JOINT_NAMES, joint_positions, SupportLeg
-from biped_gait.robot import load_robot, RobotModel
+from biped_gait.robot import load_robot, RobotModel, urdf_file
 from biped_gait.urdf import generate_urdf, HIP_HALF_WIDTH, JOINT_LIMITS, main
 
 REPO = Path(__file__).resolve().parent.parent
-CHECKED_IN = REPO / 'urdf' / 'biped.urdf'
 
 # URDF link -> index into the RobotModel arrays (paper links, 0-based).
 LINK_INDEX = {'base_link': 2, 'left_thigh': 1, 'right_thigh': 1,
               'left_shank': 0, 'right_shank': 0}
-
-
-@pytest.fixture(scope='module')
-def robot() -> RobotModel:
-    """Load config/robot.yaml, the paper's robot."""
-    return load_robot()
 
 
 @pytest.fixture(scope='module')
@@ -39,22 +32,22 @@ def _joints(tree: ET.Element) -> dict:
 
 
 def test_checked_in_urdf_is_generated(robot: RobotModel) -> None:
-    """urdf/biped.urdf is exactly what generate_urdf makes from config/robot.yaml."""
-    assert CHECKED_IN.read_text(encoding='utf-8') == generate_urdf(robot), (
-        'urdf/biped.urdf is stale: run `python -m biped_gait.urdf > urdf/biped.urdf`')
+    """urdf/<robot>.urdf is exactly what generate_urdf makes from the robot's YAML."""
+    assert urdf_file(robot).read_text(encoding='utf-8') == generate_urdf(robot), (
+        f'{urdf_file(robot)} is stale: run `python -m biped_gait.urdf --robot NAME -o FILE`')
 
 
 def test_cli_prints_the_urdf(robot: RobotModel, capsys: pytest.CaptureFixture) -> None:
     """``python -m biped_gait.urdf`` prints generate_urdf(load_robot())."""
     assert main([]) == 0
-    assert capsys.readouterr().out == generate_urdf(robot)
+    assert capsys.readouterr().out == generate_urdf(load_robot())
 
 
 def test_cli_writes_a_file(robot: RobotModel, tmp_path: Path) -> None:
     """``--output`` writes the same text to a file."""
     out = tmp_path / 'biped.urdf'
     assert main(['--output', str(out)]) == 0
-    assert out.read_text(encoding='utf-8') == generate_urdf(robot)
+    assert out.read_text(encoding='utf-8') == generate_urdf(load_robot())
 
 
 def test_moving_joints_are_the_joint_names(tree: ET.Element) -> None:

@@ -12,14 +12,13 @@ from biped_gait.synthesis import synthesize
 
 
 @pytest.mark.parametrize('name, value, fragment', [
-    ('hip_height', 0.7, 'leg reach'),
     ('swing_clearance', 0.0, '>= 0.001'),
     ('single_support_duration', 0.0, '>= 0.1'),
     ('step_length', float('nan'), 'finite'),
     ('step_length', float('inf'), 'finite'),
     ('friction_coefficient', 0.1, 'slip'),
     ('swing_clearance_x', 0.2, 'below the ground'),
-    ('double_support_duration', 0.02, 'ZMP'),
+    ('double_support_duration', 0.01, 'ZMP'),
 ])
 def test_infeasible_inputs_rejected_with_name(params, robot, name, value, fragment):
     """Each bad value is rejected with an error naming the parameter and the condition."""
@@ -27,6 +26,15 @@ def test_infeasible_inputs_rejected_with_name(params, robot, name, value, fragme
         synthesize(GaitParameters.from_mapping({name: value}, params), robot)
     assert name in info.value.parameters
     assert fragment in str(info.value)
+
+
+def test_hip_above_leg_reach_rejected(params, robot):
+    """A hip_height beyond l1 + l2 is rejected, naming hip_height and the reach."""
+    with pytest.raises(InvalidParameterError) as info:
+        synthesize(GaitParameters.from_mapping({'hip_height': robot.leg_reach + 0.01}, params),
+                   robot)
+    assert 'hip_height' in info.value.parameters and 'leg reach' in str(info.value)
+    assert info.value.limit == pytest.approx(robot.leg_reach)
 
 
 def test_wrong_type_rejected(params):

@@ -1,0 +1,358 @@
+"""numpy arrays -> ROS 2 messages of the gait server (pre-serialized where it is hot).
+
+The stream publishes a JointTrajectory and two PointStamped per control tick. Building
+them as Python message objects costs about 10 us per trajectory point plus the
+conversion to C on every publish (``../shared/rclpy-timing-facts.md``), so the hot
+messages are built here directly as serialized CDR bytes, vectorized with numpy for
+a whole chunk of ticks: a :class:`TrajectoryTemplate` knows the byte offset of every
+value, fills many messages in one fancy-index assignment, and the stream thread
+only writes ``header.stamp`` (bytes 4..12, :func:`set_stamp`) before
+``Publisher.publish(bytes)``. :meth:`TrajectoryTemplate.verify` checks the layout
+against ``rclpy.serialization`` once at start-up.
+
+Frames: PointStamped in the node's ``frame_id`` with ROS axes (x forward, y left,
+z up); the gait's world (x forward, y up) maps to ROS (x, 0, y).
+"""
+
+import struct
+from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+
+from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PointStamped
+import numpy as np
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import ColorRGBA
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
+
+from biped_gait.stream import Setpoints
+
+_STAMP = struct.Struct('<iI')
+#: Byte offset of header.stamp in a serialized message whose first field is a Header.
+STAMP_OFFSET = 4
+_NS = 1_000_000_000
+
+
+class _CdrWriter:
+    """Minimal little-endian classic-CDR writer (what rmw_fastrtps_cpp produces)."""
+
+    def __init__(self) -> None:
+        self.data = bytearray(b'\x00\x01\x00\x00')     # encapsulation: CDR_LE
+
+    def align(self, size: int) -> None:
+        self.data += b'\x00' * ((-(len(self.data) - 4)) % size)
+
+    def u32(self, value: int) -> int:
+        self.align(4)
+        offset = len(self.data)
+        self.data += struct.pack('<I', value)
+        return offset
+
+    def time(self, ns: int) -> int:
+        self.align(4)
+        offset = len(self.data)
+        self.data += _STAMP.pack(*divmod(int(ns), _NS))
+        return offset
+
+    def string(self, text: str) -> None:
+        raw = text.encode('utf-8') + b'\x00'
+        self.u32(len(raw))
+        self.data += raw
+
+    def doubles(self, count: int) -> int:
+        self.u32(count)
+        self.align(8)
+        offset = len(self.data)
+        self.data += b'\x00' * (8 * count)
+        return offset
+
+    def header(self, frame_id: str) -> None:
+        self.time(0)
+        self.string(frame_id)
+
+
+def set_stamp(buffer: bytearray, ns: int) -> None:
+    """Write ``header.stamp`` = ``ns`` [ns since the epoch] into a serialized message."""
+    _STAMP.pack_into(buffer, STAMP_OFFSET, *divmod(ns, _NS))
+
+
+def read_stamp(data: bytes) -> int:
+    """``header.stamp`` [ns] of a serialized message (raw subscriptions)."""
+    sec, nanosec = _STAMP.unpack_from(data, STAMP_OFFSET)
+    return sec * _NS + nanosec
+
+
+def duration(ns: int) -> Duration:
+    """A Duration message of ``ns`` nanoseconds (>= 0)."""
+    sec, nanosec = divmod(int(ns), _NS)
+    return Duration(sec=sec, nanosec=nanosec)
+
+
+def time_msg(ns: int) -> Time:
+    """A Time message of ``ns`` nanoseconds since the epoch."""
+    sec, nanosec = divmod(int(ns), _NS)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+class TrajectoryTemplate:
+    """Serialized JointTrajectory with ``points`` points of pos/vel/acc/effort.
+
+    Point ``j`` has ``time_from_start`` = round(j * 1e9 / rate) ns; the header stamp
+    is written per message with :func:`set_stamp`.
+
+    Args:
+        joint_names: joint names (the arrays' column order).
+        points: points per message (>= 1).
+        rate: spacing of the points [Hz].
+        frame_id: header.frame_id ('' for joint space).
+    """
+
+    def __init__(self, joint_names: Sequence[str], points: int, rate: float,
+                 frame_id: str = '') -> None:
+        self.joint_names = tuple(joint_names)
+        self.points = int(points)
+        self.rate = float(rate)
+        self.frame_id = frame_id
+        joints = len(self.joint_names)
+        writer = _CdrWriter()
+        writer.header(frame_id)
+        writer.u32(len(self.joint_names))
+        for name in self.joint_names:
+            writer.string(name)
+        writer.u32(self.points)
+        starts, offsets, times = [], [], []
+        written = min(self.points, 4)
+        for j in range(written):
+            starts.append(len(writer.data))
+            offsets.append([writer.doubles(joints) for _ in range(4)])
+            times.append(writer.time(self._time_ns(j)))
+        data = np.frombuffer(bytes(writer.data), dtype=np.uint8)
+        if self.points > written:
+            # From the second point on, every point block has the same size (a multiple
+            # of 8, so the same padding): repeat the last one.
+            block = starts[3] - starts[2]
+            if starts[2] - starts[1] != block or block % 8:
+                raise RuntimeError('unexpected CDR layout of JointTrajectoryPoint')
+            more = self.points - written
+            data = np.concatenate([data, np.tile(data[starts[3]:], more)])
+            extra = np.arange(1, more + 1)[:, None] * block
+            offsets = np.vstack([offsets, np.array(offsets[3]) + extra])
+            times = np.concatenate([times, times[3] + extra[:, 0]])
+            ns = np.array([self._time_ns(j) for j in range(written, self.points)],
+                          dtype=np.int64)
+            stamp = np.zeros((more, 2), dtype='<u4')
+            stamp[:, 0], stamp[:, 1] = np.divmod(ns, _NS)
+            index = times[written:, None] + np.arange(8)
+            data[index] = stamp.view(np.uint8).reshape(more, 8)
+        self.template = data
+        self.size = len(data)
+        offsets = np.asarray(offsets, dtype=np.intp).reshape(self.points, 4)
+        # Byte positions of every value in (point, field, joint, byte) order.
+        self._index = (offsets[:, :, None, None] + 8 * np.arange(joints)[:, None]
+                       + np.arange(8)).reshape(-1)
+
+    def _time_ns(self, j: int) -> int:
+        return int(round(j * 1e9 / self.rate))
+
+    def build(self, positions: np.ndarray, velocities: np.ndarray,
+              accelerations: np.ndarray, efforts: np.ndarray) -> np.ndarray:
+        """Serialized messages (K, size) uint8 from arrays (K, points, joints)."""
+        values = np.stack([positions, velocities, accelerations, efforts], axis=2)
+        values = np.ascontiguousarray(values, dtype='<f8')
+        out = np.empty((len(values), self.size), dtype=np.uint8)
+        out[:] = self.template
+        out[:, self._index] = values.view(np.uint8).reshape(len(values), -1)
+        return out
+
+    def build_window(self, window: Setpoints, count: int) -> np.ndarray:
+        """Messages of the first ``count`` ticks of ``window`` (rows i .. i + points - 1)."""
+        def slide(array: np.ndarray) -> np.ndarray:
+            view = np.lib.stride_tricks.sliding_window_view(array, self.points, axis=0)
+            return np.swapaxes(view[:count], 1, 2)
+
+        return self.build(slide(window.positions), slide(window.velocities),
+                          slide(window.accelerations), slide(window.efforts))
+
+    def message(self, positions: np.ndarray, velocities: np.ndarray,
+                accelerations: np.ndarray, efforts: np.ndarray,
+                stamp: int = 0) -> JointTrajectory:
+        """The same message as a Python object, arrays (points, joints) (slow path)."""
+        msg = JointTrajectory(joint_names=list(self.joint_names))
+        msg.header.frame_id = self.frame_id
+        msg.header.stamp = time_msg(stamp)
+        for j in range(self.points):
+            msg.points.append(JointTrajectoryPoint(
+                positions=positions[j].tolist(), velocities=velocities[j].tolist(),
+                accelerations=accelerations[j].tolist(), effort=efforts[j].tolist(),
+                time_from_start=duration(self._time_ns(j))))
+        return msg
+
+    def verify(self) -> None:
+        """Check the byte layout against rclpy's deserializer (raises RuntimeError)."""
+        rng = np.random.default_rng(0)
+        arrays = [rng.normal(size=(1, self.points, len(self.joint_names))) for _ in range(4)]
+        data = bytearray(self.build(*arrays)[0].tobytes())
+        set_stamp(data, 1_234_567_890_123)
+        msg = deserialize_message(bytes(data), JointTrajectory)
+        ok = (msg.header.stamp.sec == 1234 and msg.header.stamp.nanosec == 567_890_123
+              and msg.header.frame_id == self.frame_id
+              and tuple(msg.joint_names) == self.joint_names
+              and len(msg.points) == self.points)
+        for j, point in enumerate(msg.points if ok else []):
+            got = [point.positions, point.velocities, point.accelerations, point.effort]
+            ok &= all(np.array_equal(np.asarray(g), a[0, j]) for g, a in zip(got, arrays))
+            ns = point.time_from_start.sec * _NS + point.time_from_start.nanosec
+            ok &= ns == self._time_ns(j)
+        if not ok:
+            raise RuntimeError('pre-serialized JointTrajectory layout does not match rclpy')
+
+
+class PointTemplate:
+    """Serialized PointStamped messages in ``frame_id``.
+
+    Args:
+        frame_id: header.frame_id.
+    """
+
+    def __init__(self, frame_id: str) -> None:
+        self.frame_id = frame_id
+        writer = _CdrWriter()
+        writer.header(frame_id)
+        writer.align(8)                          # Point: x, y, z doubles (a struct)
+        self._offset = len(writer.data)
+        writer.data += b'\x00' * 24
+        self.template = np.frombuffer(bytes(writer.data), dtype=np.uint8)
+        self.size = len(self.template)
+
+    def build(self, xyz: np.ndarray) -> np.ndarray:
+        """Serialized messages (K, size) uint8 from points (K, 3) [m]."""
+        xyz = np.ascontiguousarray(xyz, dtype='<f8')
+        out = np.empty((len(xyz), self.size), dtype=np.uint8)
+        out[:] = self.template
+        out[:, self._offset:self._offset + 24] = xyz.view(np.uint8).reshape(len(xyz), 24)
+        return out
+
+    def verify(self) -> None:
+        """Check the byte layout against rclpy's deserializer (raises RuntimeError)."""
+        data = bytearray(self.build(np.array([[1.5, -2.25, 3.125]]))[0].tobytes())
+        set_stamp(data, 7 * _NS + 11)
+        msg = deserialize_message(bytes(data), PointStamped)
+        if not (msg.header.frame_id == self.frame_id and msg.header.stamp.sec == 7
+                and msg.header.stamp.nanosec == 11
+                and (msg.point.x, msg.point.y, msg.point.z) == (1.5, -2.25, 3.125)):
+            raise RuntimeError('pre-serialized PointStamped layout does not match rclpy')
+
+
+def ros_points(points: np.ndarray) -> np.ndarray:
+    """World (x forward, y up) points (N, 2) -> ROS (x, 0, z) (N, 3)."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    return np.column_stack([points[:, 0], np.zeros(len(points)), points[:, 1]])
+
+
+def zmp_points(zmp: np.ndarray) -> np.ndarray:
+    """ZMP x (N,) on the ground -> ROS points (N, 3)."""
+    zmp = np.asarray(zmp, dtype=float)
+    return np.column_stack([zmp, np.zeros((len(zmp), 2))])
+
+
+def gait_trajectory(template: TrajectoryTemplate, positions: np.ndarray,
+                    velocities: np.ndarray, accelerations: np.ndarray, efforts: np.ndarray,
+                    stamp: int) -> bytes:
+    """One serialized JointTrajectory of a whole sampled cycle (arrays (points, 6))."""
+    data = bytearray(template.build(positions[None], velocities[None], accelerations[None],
+                                    efforts[None])[0].tobytes())
+    set_stamp(data, stamp)
+    return bytes(data)
+
+
+def _format(value: object) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return ', '.join(_format(v) for v in value)
+    return str(value)
+
+
+def flatten(values: Mapping[str, object], prefix: str = '') -> List[KeyValue]:
+    """Nested dict -> KeyValue list with dotted keys (floats in full precision)."""
+    out = []
+    for key, value in values.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            out.extend(flatten(value, f'{name}.'))
+        else:
+            out.append(KeyValue(key=name, value=_format(value)))
+    return out
+
+
+def diagnostic_array(stamp: int, statuses: Iterable[Tuple[str, int, str, str,
+                                                          Mapping[str, object]]]
+                     ) -> DiagnosticArray:
+    """DiagnosticArray of (name, level, message, hardware_id, values) statuses."""
+    msg = DiagnosticArray()
+    msg.header.stamp = time_msg(stamp)
+    for name, level, message, hardware_id, values in statuses:
+        msg.status.append(DiagnosticStatus(level=bytes([level]), name=name, message=message,
+                                           hardware_id=hardware_id, values=flatten(values)))
+    return msg
+
+
+def report_array(stamp: int, report: Mapping[str, object], requested: Mapping[str, object],
+                 stream: Mapping[str, object], hardware_id: str) -> DiagnosticArray:
+    """The ~/report message: every report field, the requested parameters, the switch."""
+    values: Dict[str, object] = dict(report)
+    values['requested'] = dict(requested)
+    values['stream'] = dict(stream)
+    return diagnostic_array(stamp, [('gait_server: synthesis', 0, 'gait synthesised',
+                                     hardware_id, values)])
+
+
+_COLOURS = {'stick': (0.9, 0.9, 0.9, 1.0), 'torso': (0.35, 0.45, 0.75, 1.0),
+            'zmp': (0.9, 0.1, 0.1, 1.0), 'com': (0.1, 0.6, 0.9, 1.0),
+            'support': (0.1, 0.8, 0.2, 1.0)}
+
+
+def _marker(kind: int, ns: str, frame_id: str, stamp: int, scale: float,
+            points: Optional[np.ndarray] = None,
+            position: Optional[Sequence[float]] = None) -> Marker:
+    marker = Marker(type=kind, ns=ns, id=0, action=Marker.ADD)
+    marker.header.frame_id = frame_id
+    marker.header.stamp = time_msg(stamp)
+    marker.pose.orientation.w = 1.0
+    marker.scale.x = marker.scale.y = marker.scale.z = scale
+    marker.color = ColorRGBA(r=_COLOURS[ns][0], g=_COLOURS[ns][1], b=_COLOURS[ns][2],
+                             a=_COLOURS[ns][3])
+    if points is not None:
+        marker.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in points]
+    if position is not None:
+        marker.pose.position = Point(x=float(position[0]), y=float(position[1]),
+                                     z=float(position[2]))
+    return marker
+
+
+def marker_array(figure: Mapping[str, np.ndarray], zmp: float, com: np.ndarray,
+                 support: Tuple[float, float], frame_id: str, stamp: int) -> MarkerArray:
+    """~/markers: stick figure, torso, ZMP and CoM spheres, support segment.
+
+    Args:
+        figure: world points (2,) of 'stance_tip', 'stance_knee', 'hip', 'head',
+            'swing_knee', 'swing_tip' [m] (x forward, y up).
+        zmp: ZMP x [m] (on the ground).
+        com: CoM (2,) world [m].
+        support: (rear, front) world x of the support segment [m].
+        frame_id: frame of every marker.
+        stamp: header stamp [ns].
+    """
+    legs = ros_points(np.array([figure[k] for k in ('stance_tip', 'stance_knee', 'hip',
+                                                     'swing_knee', 'swing_tip')]))
+    torso = ros_points(np.array([figure['hip'], figure['head']]))
+    ground = np.array([[support[0], 0.0, 0.0], [support[1], 0.0, 0.0]])
+    return MarkerArray(markers=[
+        _marker(Marker.LINE_STRIP, 'stick', frame_id, stamp, 0.02, legs),
+        _marker(Marker.LINE_STRIP, 'torso', frame_id, stamp, 0.04, torso),
+        _marker(Marker.SPHERE, 'zmp', frame_id, stamp, 0.04, position=(zmp, 0.0, 0.0)),
+        _marker(Marker.SPHERE, 'com', frame_id, stamp, 0.05,
+                position=(com[0], 0.0, com[1])),
+        _marker(Marker.LINE_STRIP, 'support', frame_id, stamp, 0.015, ground),
+    ])
