@@ -39,8 +39,8 @@ from typing import Optional, Tuple, Union
 import numpy as np
 
 from biped_gait.dynamics import Dynamics
-from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions,
-                               swing_ankle_index, SupportLeg)
+from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions, SupportLeg,
+                               swing_ankle_index)
 from biped_gait.kinematics import swing_tip_jacobian
 from biped_gait.robot import RobotModel
 
@@ -215,7 +215,7 @@ class TrackingController:
 
     def tracking_error(self, theta: np.ndarray, dtheta: np.ndarray, stance: SupportLeg,
                        setpoint: Setpoint) -> Tuple[np.ndarray, np.ndarray]:
-        """Joint-space errors q_d - q, q_d' - q_d (6,) of the hips and knees [rad, rad/s].
+        """Joint-space errors q_d - q and q_d' - q' (6,) [rad, rad/s] (JOINT_NAMES order).
 
         Ankles are reported as the error of the level-foot ankle angle (-theta_shank).
         """

@@ -47,7 +47,7 @@ class Dynamics:
         """H(theta, theta') of (A1), shape (..., 5) [N m]."""
         theta = np.asarray(theta, dtype=float)
         diff = theta[..., :, None] - theta[..., None, :]
-        return np.einsum('...jk,...k->...j', self._m * np.sin(diff), np.asarray(dtheta) ** 2)
+        return ((self._m * np.sin(diff)) @ (np.asarray(dtheta) ** 2)[..., None])[..., 0]
 
     def gravity(self, theta: np.ndarray) -> np.ndarray:
         """G(theta) of (A1), shape (..., 5) [N m]."""
@@ -56,8 +56,12 @@ class Dynamics:
     def inverse(self, theta: np.ndarray, dtheta: np.ndarray,
                 ddtheta: np.ndarray) -> np.ndarray:
         """T_theta = D theta'' + H + G (A1) [N m]."""
-        return (np.einsum('...jk,...k->...j', self.mass_matrix(theta), ddtheta)
-                + self.coriolis(theta, dtheta) + self.gravity(theta))
+        theta = np.asarray(theta, dtype=float)
+        diff = theta[..., :, None] - theta[..., None, :]
+        d = self._m * np.cos(diff) + self._inertia
+        h = self._m * np.sin(diff)
+        rhs = np.stack(np.broadcast_arrays(ddtheta, np.asarray(dtheta) ** 2), -1)
+        return ((d @ rhs[..., :1]) + (h @ rhs[..., 1:]))[..., 0] + self.gravity(theta)
 
     def forward_single(self, theta: np.ndarray, dtheta: np.ndarray,
                        torque: np.ndarray) -> np.ndarray:
@@ -118,7 +122,7 @@ class Dynamics:
         """
         if com_acc is None:
             _, _, com_acc = com_kinematics(theta, dtheta, ddtheta, self.robot)
-        total = np.einsum('i,...ik->...k', self.robot.mass, com_acc)
+        total = self.robot.mass @ com_acc
         total[..., 1] += self.robot.total_mass * self.robot.gravity
         if swing_force is not None:
             total = total - swing_force

@@ -168,8 +168,13 @@ class Gait:
         time = np.atleast_1d(np.asarray(time, dtype=float))
         step = np.floor(time / self.step_duration + 1e-12).astype(np.int64)
         local = np.clip(time - step * self.step_duration, 0.0, self.step_duration)
-        ev = evaluate_step(self, local)
-        motion = ev['motion']
+        # Steps repeat: evaluate each distinct step time once (a cycle has each twice).
+        unique, index = np.unique(np.round(local, 12), return_inverse=True)
+        ev = evaluate_step(self, unique)
+        ev = {k: (v[index] if isinstance(v, np.ndarray) else v) for k, v in ev.items()}
+        m = ev['motion']
+        motion = StepMotion(*(getattr(m, f)[index] for f in (
+            't', 'phase', 'theta', 'dtheta', 'ddtheta', 'hip', 'swing_tip')))
         right = (step % 2) == 1
         left_sel, right_sel = SELECTION[SupportLeg.LEFT], SELECTION[SupportLeg.RIGHT]
 

@@ -109,15 +109,22 @@ def actuation_matrix(stance: SupportLeg, double_support: bool) -> np.ndarray:
     return b
 
 
+def _single_support_inverse(stance: SupportLeg) -> np.ndarray:
+    b = actuation_matrix(stance, double_support=False)
+    active = [i for i in range(6) if i != swing_ankle_index(stance)]
+    inv = np.zeros((6, 5))
+    inv[active] = np.linalg.inv(b[:, active])
+    inv.setflags(write=False)
+    return inv
+
+
+_SINGLE_SUPPORT_INVERSE = {leg: _single_support_inverse(leg) for leg in SupportLeg}
+
+
 def joint_torques_single_support(t_theta: np.ndarray, stance: SupportLeg) -> np.ndarray:
     """Joint torques (..., 6) from T_theta (..., 5) in single support (unique).
 
     The five acting joints (stance ankle, both knees, both hips) are solved
     exactly; the swing ankle torque is zero.
     """
-    b = actuation_matrix(stance, double_support=False)
-    active = [i for i in range(6) if i != swing_ankle_index(stance)]
-    tau = np.zeros(np.shape(t_theta)[:-1] + (6,))
-    tau[..., active] = np.linalg.solve(b[:, active], np.asarray(t_theta)[..., None])[..., 0] \
-        if np.ndim(t_theta) > 1 else np.linalg.solve(b[:, active], t_theta)
-    return tau
+    return np.asarray(t_theta) @ _SINGLE_SUPPORT_INVERSE[stance].T

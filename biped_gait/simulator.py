@@ -58,7 +58,7 @@ from biped_gait.controller import ANGLES, ControllerGains, Setpoint, TrackingCon
 from biped_gait.dynamics import Dynamics
 from biped_gait.exceptions import SimulationError
 from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions,
-                               stance_ankle_index, swing_ankle_index, SupportLeg)
+                               stance_ankle_index, SupportLeg, swing_ankle_index)
 from biped_gait.robot import RobotModel
 
 #: Relabelling of theta at a leg exchange (1<->5, 2<->4).
@@ -289,7 +289,7 @@ class HybridSimulator:
     # -- dynamics ------------------------------------------------------------------
     def _accel(self, theta: np.ndarray, dtheta: np.ndarray, tgen: np.ndarray,
                double: bool) -> Tuple[np.ndarray, Optional[np.ndarray]]:
-        """theta'' (A1)/(A2) and the front-tip ground force (double support) [N]."""
+        """Accelerations theta'' of (A1)/(A2) and the front-tip ground force (DS) [N]."""
         diff = theta[:, None] - theta
         d = self._m * np.cos(diff)                                 # D of (A1)
         d.flat[::6] += self._inertia_diag

@@ -33,7 +33,8 @@ import numpy as np
 
 from biped_gait import inverse_dynamics
 from biped_gait.gait import Gait, GaitSamples
-from biped_gait.joints import Phase, SupportLeg
+from biped_gait.joints import absolute_angles, Phase, SupportLeg
+from biped_gait.kinematics import points
 
 #: Duration [s] over which the joint velocities are brought to zero when stopping.
 HOLD_SETTLE_TIME = 0.2
@@ -524,3 +525,21 @@ def stamp_ns(start_ns: int, tick: int, rate: float) -> int:
         rate = int(rate)
         return start_ns + (tick * 1_000_000_000 + rate // 2) // rate
     return start_ns + int(round(tick * 1e9 / rate))
+
+
+def stick_figure(positions: np.ndarray, stance: int, stance_tip: float,
+                 robot) -> Dict[str, np.ndarray]:
+    """World points (2,) of the stick figure for joint positions (6,) [rad].
+
+    Args:
+        positions: joint positions in JOINT_NAMES order [rad] (ankles unused).
+        stance: stance leg (:class:`SupportLeg` value).
+        stance_tip: world x of the stance tip [m] (on the ground).
+        robot: the :class:`~biped_gait.robot.RobotModel` (link lengths).
+
+    Returns:
+        dict with 'stance_tip', 'stance_knee', 'hip', 'head', 'swing_knee', 'swing_tip'
+        (upright torso, x forward, y up) [m].
+    """
+    theta = absolute_angles(np.asarray(positions, dtype=float), 0.0, SupportLeg(int(stance)))
+    return points(theta, robot, origin=np.array([float(stance_tip), 0.0]))

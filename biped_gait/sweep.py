@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import os
 from pathlib import Path
 import sys
+import textwrap
 import time
 from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
 
@@ -455,8 +456,9 @@ def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
         description='Synthesise the gait at every cell of an X_COUNT x Y_COUNT grid of two '
         'parameters\n(np.linspace(START, STOP, COUNT) each; the others from the defaults, '
         '--params-file\nand --set) and write sweep.csv and sweep.png into --out.',
-        epilog=f'Measured: {MEASURED}.\nFailure labels: ' + ', '.join(FAILURE_LABELS)
-        + '.\nParameter names: ' + ', '.join(PARAMETER_SPECS) + '.')
+        epilog='\n'.join(textwrap.fill(text, 79) for text in (
+            f'Measured: {MEASURED}.', 'Failure labels: ' + ', '.join(FAILURE_LABELS) + '.',
+            'Parameter names: ' + ', '.join(PARAMETER_SPECS) + '.')))
     for axis in ('x', 'y'):
         up = axis.upper()
         p.add_argument(f'{axis}_name', metavar=f'{up}_NAME', help=f'parameter along {axis}')

@@ -30,7 +30,7 @@ import os
 from pathlib import Path
 import re
 import sys
-from typing import Dict, List, Optional, Set, Tuple
+from typing import Any, Dict, List, Optional, Set, Tuple
 
 from biped_gait.exceptions import BagError
 
@@ -65,7 +65,7 @@ def split_type_name(type_name: str) -> Tuple[str, str, str]:
 
 
 def search_prefixes() -> List[Path]:
-    """Install prefixes searched for ``share/<pkg>/msg``: ``AMENT_PREFIX_PATH``, then sys.prefix."""
+    """Install prefixes searched for ``share/<pkg>/msg``: AMENT_PREFIX_PATH, then sys.prefix."""
     prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     prefixes.append(sys.prefix)
     unique: List[Path] = []
@@ -109,7 +109,7 @@ def _message_text(package: str, namespace: str, name: str, prefixes: Tuple[Path,
 
 def _typestore_text(type_name: str) -> Optional[str]:
     """The first block of the rosbags-generated definition, or None if rosbags lacks it."""
-    typestore = _typestore()
+    typestore = jazzy_typestore()
     if typestore is None or type_name not in typestore.fielddefs:
         return None
     text, _ = typestore.generate_msgdef(type_name, ros_version=2)
@@ -117,7 +117,8 @@ def _typestore_text(type_name: str) -> Optional[str]:
 
 
 @functools.lru_cache(maxsize=1)
-def _typestore():  # noqa: ANN202 (rosbags.typesys.store.Typestore, imported lazily)
+def jazzy_typestore() -> Any:
+    """The ``rosbags`` ROS 2 Jazzy typestore (created once), or None without rosbags."""
     try:
         from rosbags.typesys import get_typestore, Stores
     except ImportError:
@@ -148,7 +149,8 @@ def full_definition(type_name: str) -> str:
     """The complete ``ros2msg`` schema text of a type, as rosbag2 (Jazzy) writes it.
 
     Args:
-        type_name: ``pkg/msg/Name`` (or ``pkg/Name``), e.g. ``trajectory_msgs/msg/JointTrajectory``.
+        type_name: ``pkg/msg/Name`` (or ``pkg/Name``), e.g.
+            ``trajectory_msgs/msg/JointTrajectory``.
 
     Returns:
         The top-level definition followed by every nested type once (see the module doc).

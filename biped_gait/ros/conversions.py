@@ -147,10 +147,14 @@ class TrajectoryTemplate:
             data[index] = stamp.view(np.uint8).reshape(more, 8)
         self.template = data
         self.size = len(data)
+        # Every double sits at 4 + 8 i (the CDR body is aligned after the 4-byte
+        # encapsulation header): fill them through a float64 view of a padded buffer.
+        self._width = 4 + 8 * -(-(self.size - 4) // 8)
+        self._padded = np.zeros(self._width, dtype=np.uint8)
+        self._padded[:self.size] = data
         offsets = np.asarray(offsets, dtype=np.intp).reshape(self.points, 4)
-        # Byte positions of every value in (point, field, joint, byte) order.
-        self._index = (offsets[:, :, None, None] + 8 * np.arange(joints)[:, None]
-                       + np.arange(8)).reshape(-1)
+        # Index (in doubles after the header) of every value, (point, field, joint) order.
+        self._index = ((offsets[:, :, None] - 4) // 8 + np.arange(joints)).reshape(-1)
 
     def _time_ns(self, j: int) -> int:
         return int(round(j * 1e9 / self.rate))
@@ -158,21 +162,21 @@ class TrajectoryTemplate:
     def build(self, positions: np.ndarray, velocities: np.ndarray,
               accelerations: np.ndarray, efforts: np.ndarray) -> np.ndarray:
         """Serialized messages (K, size) uint8 from arrays (K, points, joints)."""
-        values = np.stack([positions, velocities, accelerations, efforts], axis=2)
-        values = np.ascontiguousarray(values, dtype='<f8')
-        out = np.empty((len(values), self.size), dtype=np.uint8)
-        out[:] = self.template
-        out[:, self._index] = values.view(np.uint8).reshape(len(values), -1)
-        return out
+        return self._fill(np.stack([positions, velocities, accelerations, efforts], axis=2))
+
+    def _fill(self, values: np.ndarray) -> np.ndarray:
+        """Messages from values (K, points, 4, joints): pos, vel, acc, effort."""
+        out = np.empty((len(values), self._width), dtype=np.uint8)
+        out[:] = self._padded
+        out[:, 4:].view('<f8')[:, self._index] = values.reshape(len(values), -1)
+        return out[:, :self.size]
 
     def build_window(self, window: Setpoints, count: int) -> np.ndarray:
         """Messages of the first ``count`` ticks of ``window`` (rows i .. i + points - 1)."""
-        def slide(array: np.ndarray) -> np.ndarray:
-            view = np.lib.stride_tricks.sliding_window_view(array, self.points, axis=0)
-            return np.swapaxes(view[:count], 1, 2)
-
-        return self.build(slide(window.positions), slide(window.velocities),
-                          slide(window.accelerations), slide(window.efforts))
+        fields = np.stack([window.positions, window.velocities, window.accelerations,
+                           window.efforts], axis=1)
+        rows = np.arange(count)[:, None] + np.arange(self.points)
+        return self._fill(fields[rows])
 
     def message(self, positions: np.ndarray, velocities: np.ndarray,
                 accelerations: np.ndarray, efforts: np.ndarray,
@@ -289,7 +293,7 @@ def flatten(values: Mapping[str, object], prefix: str = '') -> List[KeyValue]:
 def diagnostic_array(stamp: int, statuses: Iterable[Tuple[str, int, str, str,
                                                           Mapping[str, object]]]
                      ) -> DiagnosticArray:
-    """DiagnosticArray of (name, level, message, hardware_id, values) statuses."""
+    """Build a DiagnosticArray of (name, level, message, hardware_id, values) statuses."""
     msg = DiagnosticArray()
     msg.header.stamp = time_msg(stamp)
     for name, level, message, hardware_id, values in statuses:
@@ -344,8 +348,8 @@ def marker_array(figure: Mapping[str, np.ndarray], zmp: float, com: np.ndarray,
         frame_id: frame of every marker.
         stamp: header stamp [ns].
     """
-    legs = ros_points(np.array([figure[k] for k in ('stance_tip', 'stance_knee', 'hip',
-                                                     'swing_knee', 'swing_tip')]))
+    chain = ('stance_tip', 'stance_knee', 'hip', 'swing_knee', 'swing_tip')
+    legs = ros_points(np.array([figure[k] for k in chain]))
     torso = ros_points(np.array([figure['hip'], figure['head']]))
     ground = np.array([[support[0], 0.0, 0.0], [support[1], 0.0, 0.0]])
     return MarkerArray(markers=[

@@ -1,0 +1,605 @@
+"""gait_server: gait synthesis as a parameterised ROS 2 service, streamed at a control rate.
+
+Parameters: every gait parameter of :data:`biped_gait.parameters.PARAMETER_SPECS`
+(same names, units, ranges; defaults from ``config/gait.yaml``) and the read-only
+node parameters ``control_rate`` [Hz], ``horizon`` [points], ``frame_id``,
+``autostart`` and ``robot`` (set them at launch: ``--ros-args -p control_rate:=1000``).
+
+Every change goes through one path, :meth:`GaitServer._try_apply`: full synthesis
+and validation; accepted -> the new gait is published on ``~/gait`` and ``~/report``
+and the stream switches to it at the next step boundary; rejected ->
+``SetParametersResult(successful=False, reason=...)`` naming the parameter(s) and
+the violated condition, and nothing changes. ``ros2 param set`` /
+``set_parameters[_atomically]`` reach it through the on-set callback, ``~/synthesize``
+directly (and then sets the node's parameters so ``ros2 param get`` agrees).
+The gait parameters are declared with ``dynamic_typing`` so that a wrong type is
+rejected by our validator with the parameter's name (rclpy's own type check does not
+name it); a pre-set callback turns integers into doubles.
+
+Services: ``~/synthesize``, ``~/validate`` (rcl_interfaces/srv/SetParametersAtomically,
+validate is a dry run), ``~/start``, ``~/stop`` (std_srvs/srv/Trigger). Stop finishes
+the current step, then holds its final double-support posture: the held setpoint
+(zero velocity, static torques) keeps being published at the control rate, so a
+controller always has a fresh target; start walks on from that posture.
+
+Topics: ``~/gait`` (one cycle, transient local), ``joint_trajectory`` (every tick:
+setpoint plus ``horizon`` look-ahead points), ``~/zmp`` and ``~/com``
+(PointStamped, every tick), ``~/report`` (transient local), ``/robot_description``
+(transient local), ``~/markers`` (~30 Hz), ``~/stream_stats`` (1 Hz).
+
+Timing: a dedicated thread paces the stream to absolute ``perf_counter`` deadlines
+(sleep, then spin the last :data:`SPIN_SECONDS`); services and parameters run on
+``rclpy.experimental.EventsExecutor``. ``create_timer`` on a SingleThreadedExecutor
+skips ~4 % of ticks at 1 kHz (``../shared/rclpy-timing-facts.md``). Tick ``k``'s
+setpoint time (``header.stamp``) is ``t0 + k / control_rate`` exactly; a late
+tick is still published (catch-up), never skipped. Messages are pre-serialized in
+chunks (:mod:`biped_gait.ros.conversions`); the tick loop only writes the stamp.
+"""
+
+import collections
+import sys
+import threading
+import time
+from typing import Any, Deque, Dict, List, Mapping, Optional, Tuple
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+import numpy as np
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rcl_interfaces.srv import SetParametersAtomically
+import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from biped_gait.exceptions import BipedGaitError
+from biped_gait.joints import JOINT_NAMES, Phase
+from biped_gait.parameters import (AUTO, default_parameters, GaitParameters,
+                                   PARAMETER_SPECS)
+from biped_gait.resources import urdf_path
+from biped_gait.robot import load_robot, RobotModel
+from biped_gait.ros import conversions
+from biped_gait.stream import GaitStream, PreparedGait, stamp_ns, stick_figure
+from biped_gait.synthesis import SynthesisResult, synthesize
+
+#: Default look-ahead points per streamed message. 10 points are 20 ms at 500 Hz and
+#: 10 ms at 1 kHz: longer than the 3-15 ms stalls seen on these VMs, so a
+#: JointTrajectoryController keeps interpolating a valid trajectory through a late
+#: message. Pre-serialized, a longer horizon costs the server little, but every
+#: Python subscriber deserializes ~10 us per point (50 points at 1 kHz saturate a
+#: core, rclpy-timing-facts.md): 11 points keep a Python subscriber near 10 % of a
+#: core at 1 kHz. See benchmarks/bench_gait_server.py for the measured costs.
+DEFAULT_HORIZON = 10
+#: The pacing loop sleeps until this long before a deadline, then spins [s].
+SPIN_SECONDS = 200e-6
+#: Ticks pre-built per chunk (in the stream thread's slack after a publish).
+CHUNK_TICKS = 32
+#: Marker rate [Hz].
+MARKER_RATE = 30.0
+#: Delay between the start of the stream thread and tick 0 [s].
+START_DELAY = 0.05
+#: GIL switch interval [s] in ``main``: a thread waiting for the GIL (the stream
+#: thread after its sleep) gets it within this time even while a synthesis runs.
+SWITCH_INTERVAL = 1e-4
+#: Latenesses kept for the statistics (p50/p99 of the last so many ticks).
+STATS_WINDOW = 1000
+
+NODE_PARAMETERS = ('control_rate', 'horizon', 'frame_id', 'autostart', 'robot')
+
+_LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+_STREAM = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+
+
+def _ok(reason: str = '') -> SetParametersResult:
+    return SetParametersResult(successful=True, reason=reason)
+
+
+def _fail(reason: str) -> SetParametersResult:
+    return SetParametersResult(successful=False, reason=reason)
+
+
+def _descriptor(name: str) -> ParameterDescriptor:
+    spec = PARAMETER_SPECS[name]
+    text = f'{spec.description} [{spec.unit}] (paper symbol {spec.symbol}; ' \
+           f'range {spec.minimum:g} .. {spec.maximum:g})'
+    if spec.auto:
+        text += f"; a double or the string '{AUTO}'"
+    return ParameterDescriptor(
+        name=name, description=text, dynamic_typing=True,
+        additional_constraints='validated together with all gait parameters by a full '
+                               'synthesis; a rejected change leaves everything unchanged',
+        floating_point_range=[FloatingPointRange(from_value=spec.minimum,
+                                                 to_value=spec.maximum, step=0.0)])
+
+
+def _node_descriptor(description: str, integer_range: Optional[Tuple[int, int]] = None
+                     ) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(description=description + ' (read-only: set at launch)',
+                                     read_only=True)
+    if integer_range:
+        descriptor.integer_range = [IntegerRange(from_value=integer_range[0],
+                                                 to_value=integer_range[1], step=1)]
+    return descriptor
+
+
+class _Entry:
+    """One pre-built tick: serialized messages and the row of its setpoints."""
+
+    __slots__ = ('tick', 'trajectory', 'zmp', 'com', 'window', 'row')
+
+    def __init__(self, tick: int, trajectory: bytearray, zmp: bytearray, com: bytearray,
+                 window, row: int) -> None:
+        self.tick = tick
+        self.trajectory = trajectory
+        self.zmp = zmp
+        self.com = com
+        self.window = window
+        self.row = row
+
+
+class GaitServer(Node):
+    """The ``gait_server`` node (see the module docstring).
+
+    Raises:
+        BipedGaitError: the launch parameters (params file, ``-p``) are invalid or
+            infeasible, or the robot model cannot be loaded.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('gait_server', **kwargs)
+        self._applying = False          # set while we store already-validated values
+        self._declaring = True
+        self._apply_lock = threading.RLock()
+        self.add_pre_set_parameters_callback(self._normalise_parameters)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._declare_node_parameters()
+        self._robot: RobotModel = load_robot(self._value('robot'))
+        self._declare_gait_parameters()
+        self._declaring = False
+        self._params = GaitParameters.from_mapping(
+            {name: self._value(name) for name in PARAMETER_SPECS})
+        result = synthesize(self._params, self._robot)
+
+        self._rate = int(self._value('control_rate'))
+        self._period = 1.0 / self._rate
+        self._horizon = int(self._value('horizon'))
+        self._frame_id = str(self._value('frame_id'))
+        self._templates = _TemplateCache(self._rate)
+        self._trajectory_template = conversions.TrajectoryTemplate(
+            JOINT_NAMES, self._horizon + 1, self._rate)
+        self._point_template = conversions.PointTemplate(self._frame_id)
+        self._trajectory_template.verify()
+        self._point_template.verify()
+
+        self._pub_gait = self.create_publisher(JointTrajectory, '~/gait', _LATCHED)
+        self._pub_report = self.create_publisher(DiagnosticArray, '~/report', _LATCHED)
+        self._pub_description = self.create_publisher(String, '/robot_description', _LATCHED)
+        self._pub_trajectory = self.create_publisher(JointTrajectory, 'joint_trajectory',
+                                                     _STREAM)
+        self._pub_zmp = self.create_publisher(PointStamped, '~/zmp', _STREAM)
+        self._pub_com = self.create_publisher(PointStamped, '~/com', _STREAM)
+        self._pub_markers = self.create_publisher(MarkerArray, '~/markers', 10)
+        self._pub_stats = self.create_publisher(DiagnosticArray, '~/stream_stats', 10)
+
+        # Stream state. ``_lock`` guards ``_stream`` and ``_produced`` (the first tick
+        # not yet pre-built); ``_ring`` is only touched by the stream thread.
+        self._lock = threading.Lock()
+        prepared = PreparedGait(result.gait, self._rate)
+        self._stream = GaitStream(prepared, self._horizon, bool(self._value('autostart')))
+        self._produced = 0
+        self._ring: Deque[_Entry] = collections.deque()
+        self._tick = -1                 # last published tick
+        self._t0: Optional[int] = None  # setpoint time of tick 0 [ns]
+        self._m0 = 0.0                  # perf_counter deadline of tick 0 [s]
+        self._late_ticks = 0
+        self._max_lateness = 0.0
+        self._lateness = np.zeros(STATS_WINDOW)
+        self._marker_every = max(int(round(self._rate / MARKER_RATE)), 1)
+        self._halt = threading.Event()
+
+        self._publish_description()
+        self._publish_gait(prepared, result, self._params, 0)
+        self.create_service(SetParametersAtomically, '~/synthesize', self._on_synthesize)
+        self.create_service(SetParametersAtomically, '~/validate', self._on_validate)
+        self.create_service(Trigger, '~/start', self._on_start)
+        self.create_service(Trigger, '~/stop', self._on_stop)
+        self.create_timer(1.0, self._publish_stats)
+        self.create_timer(0.5, self._prefetch)
+        self._produce(0)
+        self._thread = threading.Thread(target=self._stream_loop, name='gait_stream',
+                                        daemon=True)
+        self._thread.start()
+
+    # -- parameters -------------------------------------------------------------
+    def _declare_node_parameters(self) -> None:
+        self.declare_parameter('control_rate', 500, _node_descriptor(
+            'Stream rate [Hz]: one setpoint message per tick', (1, 1000)))
+        self.declare_parameter('horizon', DEFAULT_HORIZON, _node_descriptor(
+            'Look-ahead points per joint_trajectory message, spaced 1/control_rate',
+            (0, 200)))
+        self.declare_parameter('frame_id', 'odom', _node_descriptor(
+            'Frame of ~/zmp, ~/com and ~/markers (x forward, z up)'))
+        self.declare_parameter('autostart', True, _node_descriptor(
+            'Walk from start-up (true) or hold the initial posture until ~/start'))
+        self.declare_parameter('robot', 'paper', _node_descriptor(
+            "Robot model: 'paper' (Table I), a name in config/robots/ or a YAML path"))
+
+    def _declare_gait_parameters(self) -> None:
+        defaults = default_parameters().as_dict()
+        self.declare_parameters('', [(name, defaults[name], _descriptor(name))
+                                     for name in PARAMETER_SPECS])
+        # Integers from a params file (``hip_height: 1``) are stored as doubles.
+        ints = [Parameter(name, Parameter.Type.DOUBLE, float(self._value(name)))
+                for name in PARAMETER_SPECS
+                if self.get_parameter(name).type_ == Parameter.Type.INTEGER]
+        if ints:
+            self._store(ints)
+
+    def _value(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    def _store(self, parameters: List[Parameter]) -> SetParametersResult:
+        """Set already-validated values (the on-set callback lets them through)."""
+        self._applying = True
+        try:
+            return self.set_parameters_atomically(parameters)
+        finally:
+            self._applying = False
+
+    def _normalise_parameters(self, parameters: List[Parameter]) -> List[Parameter]:
+        """Pre-set callback: integer values of gait parameters become doubles."""
+        out = []
+        for param in parameters:
+            if param.name in PARAMETER_SPECS and param.type_ == Parameter.Type.INTEGER:
+                try:
+                    param = Parameter(param.name, Parameter.Type.DOUBLE, float(param.value))
+                except (OverflowError, ValueError):
+                    pass
+            out.append(param)
+        return out
+
+    def _on_set_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
+        """On-set callback (declaration, ``ros2 param set``, set_parameters services)."""
+        try:
+            if self._applying:
+                return _ok()
+            changes = {}
+            for param in parameters:
+                if param.name in PARAMETER_SPECS:
+                    if param.type_ == Parameter.Type.NOT_SET:
+                        return _fail(f'{param.name}: a value is required (cannot be unset)')
+                    changes[param.name] = param.value
+                elif param.name not in NODE_PARAMETERS:
+                    return _fail(f'{param.name}: unknown parameter')
+            if not changes:
+                return _ok()
+            if self._declaring:
+                for name, value in changes.items():
+                    PARAMETER_SPECS[name].check(value)
+                return _ok()
+            return self._try_apply(changes)
+        except BipedGaitError as err:
+            return _fail(str(err))
+        except Exception as err:    # noqa: B902 -- a callback must never raise
+            return _fail(f'{", ".join(p.name for p in parameters)}: internal error '
+                         f'{type(err).__name__}: {err}')
+
+    def _try_apply(self, changes: Mapping[str, Any], dry_run: bool = False,
+                   store: bool = False) -> SetParametersResult:
+        """The one path of every change: validate, synthesise, then apply.
+
+        Args:
+            changes: gait parameter name -> value (missing ones keep their values).
+            dry_run: only validate (``~/validate``).
+            store: also set the node's parameters (``~/synthesize``; the on-set
+                callback path has rclpy store them).
+
+        Returns:
+            successful=True with a short summary, or False with the reason (the
+            parameters, the violated condition, the value and the limit); on
+            failure nothing changes.
+        """
+        with self._apply_lock:
+            try:
+                params = GaitParameters.from_mapping(changes, base=self._params)
+                result = synthesize(params, self._robot)
+            except BipedGaitError as err:
+                return _fail(str(err))
+            except Exception as err:    # noqa: B902 -- never let a request crash the node
+                return _fail(f'{", ".join(map(str, changes))}: internal error '
+                             f'{type(err).__name__}: {err}')
+            report = result.report
+            summary = (f'feasible: V_h1={report.v_h1:.4g} m/s, V_h2={report.v_h2:.4g} m/s, '
+                       f'stability margin {report.stability_margin:.4g} m')
+            if dry_run:
+                return _ok(summary)
+            if store:
+                values = params.as_dict()
+                stored = self._store([Parameter(name, value=values[name]) for name in changes])
+                if not stored.successful:
+                    return stored
+            tick = self._adopt(params, result)
+            when = 'on ~/start' if tick is None else f'at tick {tick}'
+            return _ok(f'{summary}; streamed {when}')
+
+    def _adopt(self, params: GaitParameters, result: SynthesisResult) -> Optional[int]:
+        """Make a validated gait current: schedule it, publish ~/gait and ~/report."""
+        prepared = PreparedGait(result.gait, self._rate)
+        with self._lock:
+            tick = self._stream.switch_gait(prepared, self._produced + self._horizon)
+        self._params = params
+        self._publish_gait(prepared, result, params, tick)
+        return tick
+
+    # -- services ---------------------------------------------------------------
+    def _request_changes(self, request: SetParametersAtomically.Request) -> Dict[str, Any]:
+        """Name -> value of a request (raises BipedGaitError-free ValueError on misuse)."""
+        changes: Dict[str, Any] = {}
+        for msg in request.parameters:
+            name = msg.name
+            if name in NODE_PARAMETERS:
+                raise ValueError(f'{name}: a read-only node parameter, not a gait parameter')
+            if name in changes:
+                raise ValueError(f'{name}: given twice')
+            try:
+                param = Parameter.from_parameter_msg(msg)
+            except Exception as err:    # noqa: B902 -- e.g. an unknown type code
+                raise ValueError(f'{name}: malformed value ({err})') from err
+            if param.type_ == Parameter.Type.NOT_SET:
+                raise ValueError(f'{name}: no value given')
+            changes[name] = param.value
+        if not changes:
+            raise ValueError('no parameters given: name at least one gait parameter')
+        return changes
+
+    def _handle(self, request: SetParametersAtomically.Request,
+                dry_run: bool) -> SetParametersResult:
+        try:
+            changes = self._request_changes(request)
+        except ValueError as err:
+            return _fail(str(err))
+        except Exception as err:        # noqa: B902
+            return _fail(f'malformed request: {type(err).__name__}: {err}')
+        return self._try_apply(changes, dry_run=dry_run, store=not dry_run)
+
+    def _on_synthesize(self, request: SetParametersAtomically.Request,
+                       response: SetParametersAtomically.Response
+                       ) -> SetParametersAtomically.Response:
+        response.result = self._handle(request, dry_run=False)
+        return response
+
+    def _on_validate(self, request: SetParametersAtomically.Request,
+                     response: SetParametersAtomically.Response
+                     ) -> SetParametersAtomically.Response:
+        response.result = self._handle(request, dry_run=True)
+        return response
+
+    def _on_start(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        with self._lock:
+            tick = self._stream.start(self._produced + self._horizon)
+        response.success = True
+        response.message = 'already walking' if tick is None else \
+            f'walking from tick {tick} (t={self._seconds(tick):.6f} s)'
+        return response
+
+    def _on_stop(self, request: Trigger.Request, response: Trigger.Response
+                 ) -> Trigger.Response:
+        with self._lock:
+            tick = self._stream.stop(self._produced + self._horizon)
+        response.success = True
+        response.message = 'already stopped' if tick is None else \
+            f'holding the posture reached at the step boundary at tick {tick} ' \
+            f'(t={self._seconds(tick):.6f} s)'
+        return response
+
+    # -- latched topics -----------------------------------------------------------
+    def _publish_description(self) -> None:
+        if self._robot.name == 'paper_five_link' or self._value('robot') == 'paper':
+            text = urdf_path().read_text(encoding='utf-8')
+        else:
+            from biped_gait.urdf import generate_urdf
+            text = generate_urdf(self._robot)
+        self._pub_description.publish(String(data=text))
+
+    def _seconds(self, tick: Optional[int]) -> float:
+        """Setpoint time of ``tick`` [s] (ROS time), 0 before the stream started."""
+        if tick is None or self._t0 is None:
+            return 0.0
+        return stamp_ns(self._t0, tick, self._rate) * 1e-9
+
+    def _publish_gait(self, prepared: PreparedGait, result: SynthesisResult,
+                      params: GaitParameters, tick: Optional[int]) -> None:
+        now = self.get_clock().now().nanoseconds
+        cycle = prepared.cycle
+        template = self._templates.get(len(cycle))
+        self._pub_gait.publish(conversions.gait_trajectory(
+            template, cycle.positions, cycle.velocities, cycle.accelerations, cycle.efforts,
+            now))
+        stream = {'switch_tick': 'on start' if tick is None else tick,
+                  'switch_stamp_ns': '' if tick is None or self._t0 is None
+                  else stamp_ns(self._t0, tick, self._rate),
+                  'control_rate': self._rate, 'horizon': self._horizon,
+                  'cycle_ticks': prepared.cycle_ticks, 'periodic': prepared.periodic}
+        self._pub_report.publish(conversions.report_array(
+            now, result.report.as_dict(), params.as_dict(), stream, self._robot.name))
+
+    # -- stream -------------------------------------------------------------------
+    def _produce(self, first: int) -> None:
+        """Pre-build the messages of CHUNK_TICKS ticks from ``first`` (stream thread)."""
+        with self._lock:
+            if first != self._produced:
+                self._ring.clear()
+                self._produced = first
+            window = self._stream.window(first, CHUNK_TICKS)
+            self._produced = first + CHUNK_TICKS
+            self._stream.prune(first)
+        trajectories = self._trajectory_template.build_window(window, CHUNK_TICKS)
+        zmp = self._point_template.build(conversions.zmp_points(window.zmp[:CHUNK_TICKS]))
+        com = self._point_template.build(conversions.ros_points(window.com[:CHUNK_TICKS]))
+        for i in range(CHUNK_TICKS):
+            self._ring.append(_Entry(first + i, bytearray(trajectories[i]), bytearray(zmp[i]),
+                                     bytearray(com[i]), window, i))
+
+    def _next_entry(self, tick: int) -> _Entry:
+        while self._ring and self._ring[0].tick < tick:
+            self._ring.popleft()
+        if not self._ring or self._ring[0].tick != tick:
+            self._produce(tick)
+        return self._ring.popleft()
+
+    def _stream_loop(self) -> None:
+        """Publish tick after tick at absolute deadlines; never skip one."""
+        try:
+            self._m0 = time.perf_counter() + START_DELAY
+            self._t0 = self.get_clock().now().nanoseconds + int(START_DELAY * 1e9)
+            tick = 0
+            while not self._halt.is_set():
+                deadline = self._m0 + tick * self._period
+                remaining = deadline - time.perf_counter()
+                if remaining > SPIN_SECONDS:
+                    time.sleep(remaining - SPIN_SECONDS)
+                while time.perf_counter() < deadline:
+                    pass
+                lateness = time.perf_counter() - deadline
+                entry = self._next_entry(tick)
+                stamp = stamp_ns(self._t0, tick, self._rate)
+                for data in (entry.trajectory, entry.zmp, entry.com):
+                    conversions.set_stamp(data, stamp)
+                self._pub_trajectory.publish(bytes(entry.trajectory))
+                self._pub_zmp.publish(bytes(entry.zmp))
+                self._pub_com.publish(bytes(entry.com))
+                self._tick = tick
+                self._lateness[tick % STATS_WINDOW] = lateness
+                if lateness > self._period:
+                    self._late_ticks += 1
+                self._max_lateness = max(self._max_lateness, lateness)
+                tick += 1
+                # Slack work, right after a publish: pre-build, markers.
+                if len(self._ring) < CHUNK_TICKS // 2:
+                    self._produce(self._produced)
+                if tick % self._marker_every == 0:
+                    self._publish_markers(entry, stamp)
+        except Exception as err:            # noqa: B902 -- context shut down, etc.
+            if not self._halt.is_set() and rclpy.ok():
+                self.get_logger().fatal(f'stream thread stopped: {type(err).__name__}: {err}')
+                raise
+
+    def _publish_markers(self, entry: _Entry, stamp: int) -> None:
+        w, i = entry.window, entry.row
+        figure = stick_figure(w.positions[i], w.stance[i], w.stance_tip[i], self._robot)
+        rear = float(figure['stance_tip'][0])
+        if w.phase[i] == Phase.DOUBLE_SUPPORT:
+            support = tuple(sorted((rear, float(figure['swing_tip'][0]))))
+        else:
+            support = (rear - 0.01, rear + 0.01)
+        self._pub_markers.publish(conversions.marker_array(
+            figure, float(w.zmp[i]), w.com[i], support, self._frame_id, stamp))
+
+    def _prefetch(self) -> None:
+        """Sample a non-periodic gait ahead, outside the stream thread (2 Hz)."""
+        self._stream.prefetch(max(self._tick, 0) + 2 * self._rate)
+
+    def stream_statistics(self) -> Dict[str, object]:
+        """Ticks published, late ticks, lateness statistics and the stream's state."""
+        tick = self._tick
+        count = min(tick + 1, STATS_WINDOW)
+        recent = np.sort(self._lateness[:count]) if count > 0 else np.zeros(1)
+        with self._lock:
+            state = self._stream.state(max(tick, 0))
+        return {'ticks_published': tick + 1, 'late_ticks': self._late_ticks,
+                'max_lateness_s': self._max_lateness,
+                'lateness_p50_s': float(recent[len(recent) // 2]),
+                'lateness_p99_s': float(recent[min(int(0.99 * len(recent)),
+                                                   len(recent) - 1)]),
+                'control_rate_hz': self._rate, 'horizon': self._horizon,
+                'start_stamp_ns': self._t0 if self._t0 is not None else '',
+                'tick': tick, **state}
+
+    def _publish_stats(self) -> None:
+        stats = self.stream_statistics()
+        self._pub_stats.publish(conversions.diagnostic_array(
+            self.get_clock().now().nanoseconds,
+            [('gait_server: stream', 0 if stats['late_ticks'] == 0 else 1,
+              f'{stats["ticks_published"]} ticks, {stats["late_ticks"]} late',
+              self._robot.name, stats)]))
+
+    def destroy_node(self) -> None:
+        """Stop the stream thread, then destroy the node."""
+        self._halt.set()
+        thread = getattr(self, '_thread', None)
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=1.0)
+        super().destroy_node()
+
+
+class _TemplateCache:
+    """TrajectoryTemplate of a whole cycle, per number of points (a few kept)."""
+
+    def __init__(self, rate: int) -> None:
+        self._rate = rate
+        self._cache: 'collections.OrderedDict[int, conversions.TrajectoryTemplate]' = \
+            collections.OrderedDict()
+
+    def get(self, points: int) -> conversions.TrajectoryTemplate:
+        template = self._cache.pop(points, None)
+        if template is None:
+            template = conversions.TrajectoryTemplate(JOINT_NAMES, points, self._rate)
+        self._cache[points] = template
+        while len(self._cache) > 4:
+            self._cache.popitem(last=False)
+        return template
+
+
+def _spin(node: Node) -> None:
+    """Spin on an EventsExecutor; an exception in a callback is logged, not fatal."""
+    executor = EventsExecutor()
+    executor.add_node(node)
+    while rclpy.ok():
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            raise
+        except Exception as err:            # noqa: B902 -- keep serving
+            node.get_logger().error(f'callback failed: {type(err).__name__}: {err}')
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Run the gait server (``ros2 run biped_gait gait_server``).
+
+    Returns:
+        0, or 2 when the launch parameters are invalid or infeasible.
+    """
+    sys.setswitchinterval(SWITCH_INTERVAL)
+    rclpy.init(args=args)
+    try:
+        node = GaitServer()
+    except (BipedGaitError, InvalidParameterTypeException,
+            InvalidParameterValueException) as err:
+        print(f'gait_server: invalid launch parameters: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        _spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
