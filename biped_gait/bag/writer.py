@@ -433,6 +433,11 @@ class BagWriter:
         self.finish()
 
     @property
+    def started(self) -> bool:
+        """Whether :meth:`start` has run."""
+        return self._started
+
+    @property
     def finished(self) -> bool:
         """Whether :meth:`finish` has run."""
         return self._finished
@@ -517,9 +522,12 @@ class BagWriter:
                 raise BagError(str(self.path), f'write to unregistered topic {topic}')
             log_time_ns = int(log_time_ns)
             publish = log_time_ns if publish_time_ns is None else int(publish_time_ns)
-            self._io(lambda: self._mcap.add_message(
-                channel_id=entry.channel_id, log_time=log_time_ns, data=data,
-                publish_time=publish))
+            try:  # not self._io(): this is the hot path
+                self._mcap.add_message(channel_id=entry.channel_id, log_time=log_time_ns,
+                                       data=data, publish_time=publish)
+            except OSError as err:
+                raise BagError(str(self.mcap_path),
+                               f'write failed: {err.strerror or err}') from err
             entry.count += 1
             self.message_count += 1
             if self._start_ns is None or log_time_ns < self._start_ns:
@@ -551,6 +559,7 @@ class BagWriter:
         with self._lock:
             self._check_open()
             self._io(lambda: self._mcap.add_metadata(name=name, data=dict(data)))
+            self._sync(fsync=False)  # the record is written outside the open chunk
 
     def add_attachment(self, name: str, data: bytes, media_type: str,
                        log_time_ns: Optional[int] = None, create_time_ns: int = 0) -> None:
@@ -572,6 +581,7 @@ class BagWriter:
             self._io(lambda: self._mcap.add_attachment(
                 create_time=int(create_time_ns), log_time=log_time, name=name,
                 media_type=media_type, data=bytes(data)))
+            self._sync(fsync=False)
 
     def set_custom_data(self, key: str, value: str) -> None:
         """Set a ``custom_data`` entry of metadata.yaml (written by :meth:`finish`)."""
