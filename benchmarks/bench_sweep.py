@@ -5,10 +5,12 @@ around the default gait (V_h1, V_h2 'auto'): 1681 syntheses validated at 1 kHz,
 about a third of them feasible. The process pool is created inside the timed
 region (worker start-up included); the Dask cluster (2 worker processes, 1 thread
 each) is started first, then timed twice: cold (first sweep, the workers import the
-package) and warm. ``quick`` uses a 21 x 21 grid.
+package) and warm. Each time is the best of two runs (the machine may be shared);
+``quick`` uses a 21 x 21 grid and one run.
 """
 
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 import time
 from typing import Dict, List
 
@@ -16,13 +18,21 @@ import numpy as np
 
 from biped_gait.parameters import default_parameters
 from biped_gait.robot import load_robot
-from biped_gait.sweep import sweep
+from biped_gait.sweep import sweep, SweepResult
 
 X_NAME, Y_NAME = 'step_length', 'single_support_duration'
 X_RANGE, Y_RANGE = (0.3, 0.9), (0.3, 1.0)
 
 
-def _dask_rows(xs: np.ndarray, ys: np.ndarray, params, robot, reference) -> List[tuple]:
+def _pooled(xs: np.ndarray, ys: np.ndarray, params, robot) -> SweepResult:
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        result = sweep(X_NAME, xs, Y_NAME, ys, params, robot, pool)
+    return replace(result, elapsed=time.perf_counter() - start)   # with pool shut-down
+
+
+def _dask_rows(xs: np.ndarray, ys: np.ndarray, params, robot, reference: SweepResult,
+               repeat: int) -> List[tuple]:
     try:
         from distributed import Client, LocalCluster
     except ImportError:
@@ -33,12 +43,13 @@ def _dask_rows(xs: np.ndarray, ys: np.ndarray, params, robot, reference) -> List
         up = time.perf_counter() - start
         executor = client.get_executor()
         cold = sweep(X_NAME, xs, Y_NAME, ys, params, robot, executor)
-        warm = sweep(X_NAME, xs, Y_NAME, ys, params, robot, executor)
+        warm = min((sweep(X_NAME, xs, Y_NAME, ys, params, robot, executor)
+                    for _ in range(repeat)), key=lambda r: r.elapsed)
     same = cold.same_values(reference) and warm.same_values(reference)
     return [
         ('Dask local cluster start-up', up, 's', '2 workers x 1 thread, processes'),
         ('sweep on Dask, cold', cold.elapsed, 's', 'first sweep after start-up'),
-        ('sweep on Dask, warm', warm.elapsed, 's',
+        ('sweep on Dask, warm (best)', warm.elapsed, 's',
          'same map as serial' if same else 'MAP DIFFERS FROM SERIAL'),
     ]
 
@@ -49,19 +60,21 @@ def run(quick: bool = False) -> List[Dict[str, object]]:
     xs, ys = np.linspace(*X_RANGE, n), np.linspace(*Y_RANGE, n)
     params, robot = default_parameters(), load_robot()
     grid = f'{n} x {n} = {n * n} cells'
-    serial = sweep(X_NAME, xs, Y_NAME, ys, params, robot)
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        pooled = sweep(X_NAME, xs, Y_NAME, ys, params, robot, pool)
+    repeat = 1 if quick else 2
+    serial = min((sweep(X_NAME, xs, Y_NAME, ys, params, robot) for _ in range(repeat)),
+                 key=lambda r: r.elapsed)
+    pooled = min((_pooled(xs, ys, params, robot) for _ in range(repeat)),
+                 key=lambda r: r.elapsed)
     rows = [
         (f'sweep serial, {grid}', serial.elapsed, 's',
          f'{100 * serial.feasible_fraction:.0f} % feasible'),
         ('  per cell, serial', 1e3 * serial.elapsed / (n * n), 'ms', 'one synthesize each'),
         ('sweep on 2 processes', pooled.elapsed, 's',
-         'ProcessPoolExecutor, start-up included'
+         'ProcessPoolExecutor, start-up and shut-down included'
          + ('' if pooled.same_values(serial) else '; MAP DIFFERS FROM SERIAL')),
         ('  speed-up, 2 processes', serial.elapsed / pooled.elapsed, 'x', 'of serial'),
     ]
-    rows += _dask_rows(xs, ys, params, robot, serial)
+    rows += _dask_rows(xs, ys, params, robot, serial, repeat)
     return [{'benchmark': name, 'value': float(v), 'unit': unit, 'note': note}
             for name, v, unit, note in rows]
 

@@ -16,8 +16,13 @@ remote worker needs this package but none of the caller's files.
 Each cell is one full synthesis at the validation rate of
 :data:`~biped_gait.synthesis.VALIDATION_RATE` (the same numbers as ``biped-gait
 synthesize``); infeasible cells usually stop early, at the first violated check.
-Measured (2-core machine, default gait with V_h1, V_h2 'auto', step_length x
-single_support_duration over [0.3, 0.9] m x [0.3, 1.0] s): see :data:`MEASURED`.
+Measured with ``benchmarks/bench_sweep.py`` on the 2-core development machine (default
+gait, V_h1 and V_h2 'auto'; step_length 0.3-0.9 m x single_support_duration 0.3-1.0 s):
+41 x 41 = 1681 cells in 7.4 s serial (4.4 ms per cell), 3.8 s on 2 processes
+(ProcessPoolExecutor, start-up included) and about 5 s on a local Dask cluster of 2
+single-thread worker processes (:data:`MEASURED`, quoted by ``biped-gait sweep --help``).
+A base gait with H_h, S_s0 or S_D0 'auto' runs the open-parameter search in every cell:
+expect tenths of a second per cell.
 """
 
 import argparse
@@ -39,9 +44,8 @@ from biped_gait.robot import load_robot, RobotModel
 from biped_gait.synthesis import synthesize
 
 #: Measured time of a 41 x 41 sweep (benchmarks/bench_sweep.py; quoted by ``--help``).
-MEASURED = ('41 x 41 = 1681 cells in 9.9 s serial, 5.4 s on 2 processes '
-            '(ProcessPoolExecutor), 6.0 s on a local 2-worker Dask cluster '
-            '(2-core machine, ~5 ms per cell)')
+MEASURED = ('41 x 41 = 1681 cells in 7.4 s serial (4.4 ms per cell), 3.8 s with '
+            '--workers 2, about 5 s on a local 2-worker Dask cluster (2-core machine)')
 
 
 class FailureCategory(NamedTuple):
@@ -75,6 +79,8 @@ FAILURE_CATEGORIES: Tuple[FailureCategory, ...] = (
                     ('normal force',), '#6a3d9a'),
     FailureCategory('friction', 'a tip would slip: |F_x/F_y| >= mu',
                     ('slip', 'F_x/F_y'), '#1f78b4'),
+    FailureCategory('auto', "no 'auto' choice of H_h, S_s0, S_D0 gives a feasible gait",
+                    ('automatic choice',), '#08306b'),
     FailureCategory('range', 'a value outside its limits in PARAMETER_SPECS',
                     ('must be', 'missing'), '#d9d9d9'),
     FailureCategory('other', 'any other violated condition', (), '#525252'),

@@ -80,16 +80,24 @@ def test_process_pool_matches_serial(serial: SweepResult, params, robot) -> None
                  chunks=7).same_values(serial)
 
 
-@pytest.mark.timeout(60)
-def test_dask_cluster_matches_serial(serial: SweepResult, params, robot) -> None:
-    """A local two-process Dask cluster through Client.get_executor(): the same map."""
+@pytest.fixture(scope='module')
+def dask_client():
+    """A client of a local Dask cluster (2 worker processes), shut down afterwards."""
     distributed = pytest.importorskip('distributed')
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
         with distributed.Client(cluster) as client:
-            result = sweep(X_NAME, X_VALUES, Y_NAME, Y_VALUES, params, robot,
-                           client.get_executor())
+            yield client
+
+
+@pytest.mark.timeout(60)
+def test_dask_cluster_matches_serial(serial: SweepResult, params, robot, dask_client) -> None:
+    """A local two-process Dask cluster through Client.get_executor(): the same map."""
+    executor = dask_client.get_executor()
+    result = sweep(X_NAME, X_VALUES, Y_NAME, Y_VALUES, params, robot, executor)
     assert result.same_values(serial)
+    assert sweep(X_NAME, X_VALUES, Y_NAME, Y_VALUES, params, robot, executor,
+                 chunks=1).same_values(serial)
 
 
 def test_chunk_task_is_plain_picklable_data(params, robot) -> None:
@@ -120,6 +128,7 @@ def test_chunk_task_is_plain_picklable_data(params, robot) -> None:
     ('a tip in contact would pull on the ground (normal force F_y > 0 needed)',
      'normal_force'),
     ('tip would slip: |F_x/F_y| < mu needed', 'friction'),
+    ('no automatic choice gives a feasible gait', 'auto'),
     ('must be <= 1.2 m', 'range'),
     ('must be a number', 'range'),
     ('something new', 'other'),
@@ -220,6 +229,17 @@ def test_cli_sweep_workers_and_set(tmp_path) -> None:
                 cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert '2 processes' in proc.stdout and (tmp_path / 'sweep.csv').is_file()
+
+
+@pytest.mark.timeout(60)
+def test_cli_sweep_scheduler(tmp_path, dask_client) -> None:
+    """--scheduler ADDRESS runs the sweep on that Dask cluster."""
+    address = dask_client.scheduler.address
+    proc = _cli('step_length', '0.6', '0.8', '3', 'double_support_duration', '0.1', '0.2', '2',
+                '--scheduler', address, '--out', str(tmp_path), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert f'[Dask scheduler {address}]' in proc.stdout
+    assert (tmp_path / 'sweep.png').is_file()
 
 
 def test_cli_sweep_unknown_name(tmp_path) -> None:
