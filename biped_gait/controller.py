@@ -34,6 +34,7 @@ planned) and the torso error is corrected through the hips' reaction.
 """
 
 from dataclasses import dataclass, field
+import math
 from typing import Optional, Tuple, Union
 
 import numpy as np
@@ -102,12 +103,15 @@ class Setpoint:
         accelerations: q_d'' (6,) [rad/s^2].
         efforts: feedforward joint torques (6,) [N m], or None to compute them from
             the model (inverse dynamics on the setpoint).
+        planned: whether this is a gait's planned setpoint (the simulator's plan-based
+            contact rules use it) rather than a hold or a blend.
     """
 
     positions: np.ndarray
     velocities: np.ndarray
     accelerations: np.ndarray
     efforts: Optional[np.ndarray] = None
+    planned: bool = True
 
     def __post_init__(self) -> None:
         for name in ('positions', 'velocities', 'accelerations', 'efforts'):
@@ -124,7 +128,7 @@ class Setpoint:
     def hold(cls, positions: np.ndarray) -> 'Setpoint':
         """Hold ``positions`` at rest; feedforward = the model's static torques."""
         zero = np.zeros(6)
-        return cls(positions, zero, zero, None)
+        return cls(positions, zero, zero, None, planned=False)
 
 
 class TrackingController:
@@ -160,17 +164,18 @@ class TrackingController:
         if not double_support:
             return self._single[stance]
         cols = _HIP_KNEE
+        n = len(cols)
         a = np.concatenate([self._b[stance][:, cols],
-                            swing_tip_jacobian(theta, self.robot).T], 1)    # 5 x 6
-        kkt = np.zeros((11, 11))
-        kkt[range(4), range(4)] = 1.0
-        kkt[:6, 6:] = a.T
-        kkt[6:, :6] = a
-        rhs = np.zeros((11, 5))
-        rhs[6:] = np.eye(5)
+                            swing_tip_jacobian(theta, self.robot).T], 1)    # 5 x (n + 2)
+        kkt = np.zeros((n + 7, n + 7))
+        kkt[range(n), range(n)] = 1.0
+        kkt[:n + 2, n + 2:] = a.T
+        kkt[n + 2:, :n + 2] = a
+        rhs = np.zeros((n + 7, 5))
+        rhs[n + 2:] = np.eye(5)
         sol = np.linalg.solve(kkt, rhs)
         p = np.zeros((6, 5))
-        p[list(cols)] = sol[:4]
+        p[list(cols)] = sol[:n]
         return p
 
     def setpoint_angles(self, setpoint: Setpoint,
@@ -230,7 +235,11 @@ class SetpointTrack:
 
     Positions are cubic Hermite splines of (position, velocity) between points (their
     derivative gives the velocity); accelerations and efforts are linear. Before the
-    first point and after the last the end point is held.
+    first point, the first point is held. After the last point (the stream stopped
+    or is late) the setpoint comes to rest with damping, continuously: from the
+    last point (p, v) at t_N, q_d = p + v T (1 - exp(-(t - t_N) / T)) with
+    T = ``hold_time_constant`` [s], no effort (the model's feedforward) and
+    ``planned`` False.
 
     Attributes:
         times: point times (N,) [s] on the simulator's clock.
@@ -243,6 +252,7 @@ class SetpointTrack:
     velocities: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     accelerations: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     efforts: Optional[np.ndarray] = None
+    hold_time_constant: float = 0.05
 
     def __len__(self) -> int:
         """Number of points."""
@@ -289,10 +299,11 @@ class SetpointTrack:
         if n == 0:
             raise ValueError('no setpoints')
         i = int(np.searchsorted(self.times, t, side='right')) - 1
-        if i < 0 or i >= n - 1:
-            j = 0 if i < 0 else n - 1
-            return Setpoint(self.positions[j], self.velocities[j], self.accelerations[j],
-                            None if self.efforts is None else self.efforts[j])
+        if i < 0:
+            return Setpoint(self.positions[0], self.velocities[0], self.accelerations[0],
+                            None if self.efforts is None else self.efforts[0])
+        if i >= n - 1:
+            return self.hold(t)
         t0, t1 = self.times[i], self.times[i + 1]
         h = t1 - t0
         s = (t - t0) / h
@@ -307,6 +318,14 @@ class SetpointTrack:
         eff = None if self.efforts is None else (1 - s) * self.efforts[i] + s * self.efforts[i + 1]
         return Setpoint(pos, vel, acc, eff)
 
+    def hold(self, t: float) -> Setpoint:
+        """The damped hold after the last point, at time ``t`` [s] (class docstring)."""
+        tc = self.hold_time_constant
+        decay = math.exp(-max(t - self.times[-1], 0.0) / tc)
+        v = self.velocities[-1]
+        return Setpoint(self.positions[-1] + v * tc * (1.0 - decay), v * decay,
+                        -v * decay / tc, None, planned=False)
+
     @classmethod
     def from_gait(cls, gait, duration: float, rate: float = 500.0,
                   start: float = 0.0) -> 'SetpointTrack':
@@ -319,3 +338,49 @@ class SetpointTrack:
         s = gait.sample(t)
         return cls(t + start, np.array(s.positions), np.array(s.velocities),
                    np.array(s.accelerations), np.array(s.efforts))
+
+
+class BlendedSetpoints:
+    """A smooth switch from one setpoint source to another (e.g. hold -> resumed stream).
+
+    ``w(t)`` rises from 0 at ``start`` to 1 at ``start + duration`` as the quintic
+    smoothstep 10 s^3 - 15 s^4 + 6 s^5; the setpoint is ``(1 - w) a + w b`` in
+    position (velocity and acceleration include the derivatives of w) and has no
+    effort (the model's feedforward) and is not ``planned`` until the blend is over,
+    then it is ``b`` as is.
+
+    Args:
+        first: source before the switch, setpoint of time [s].
+        second: source after it.
+        start: start of the blend [s].
+        duration: blend duration [s] (> 0).
+    """
+
+    def __init__(self, first, second, start: float, duration: float) -> None:
+        if not duration > 0:
+            raise ValueError(f'{duration=} must be > 0 s')
+        self.first, self.second = first, second
+        self.start, self.duration = float(start), float(duration)
+
+    @property
+    def end(self) -> float:
+        """End of the blend [s]."""
+        return self.start + self.duration
+
+    def __call__(self, t: float) -> Setpoint:
+        """The blended setpoint at time ``t`` [s]."""
+        if t >= self.end:
+            return self.second(t)
+        a = self.first(t)
+        if t <= self.start:
+            return a
+        b = self.second(t)
+        s = (t - self.start) / self.duration
+        w = s ** 3 * (10 - 15 * s + 6 * s * s)
+        dw = 30 * s * s * (1 - s) ** 2 / self.duration
+        ddw = 60 * s * (1 - s) * (1 - 2 * s) / self.duration ** 2
+        dp, dv = b.positions - a.positions, b.velocities - a.velocities
+        return Setpoint(a.positions + w * dp,
+                        a.velocities + w * dv + dw * dp,
+                        a.accelerations + w * (b.accelerations - a.accelerations)
+                        + 2 * dw * dv + ddw * dp, None, planned=False)

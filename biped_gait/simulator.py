@@ -29,6 +29,9 @@ Events (:class:`EventKind`), checked at every integrator step:
   touches down there (and is projected onto the ground).
 * **fall** instead of touchdown: the swing tip reaches the ground while the
   plan still has it higher than ``scrape_clearance`` (a scrape mid-swing).
+* The plan-based rules (tolerance touchdown, scrape, plan liftoff) apply only to
+  setpoints that are ``planned`` (a gait's, not a stream-loss hold or a blend):
+  otherwise contacts change on crossings and normal forces alone.
 * **liftoff** of the rear (stance) tip in double support when the plan's double
   support has ended - the planned rear-tip height relative to the front tip
   (forward kinematics of the setpoint) exceeds ``plan_contact_height``, so no
@@ -450,8 +453,9 @@ class HybridSimulator:
             return
         self.theta, self.dtheta, self.time = theta, dtheta, t + h
         if y1 <= self.config.contact_tolerance and self._k @ (np.sin(theta) * dtheta) >= 0.0:
-            planned = self.planned_swing_height(setpoints(self.time))
-            if planned <= self.config.plan_contact_height:
+            setpoint = setpoints(self.time)
+            if (setpoint.planned
+                    and self.planned_swing_height(setpoint) <= self.config.plan_contact_height):
                 self._touchdown(setpoints, events, rule='tolerance')
 
     def _touchdown_in_step(self, h: float, y0: float, y1: float, tgen: np.ndarray,
@@ -482,10 +486,11 @@ class HybridSimulator:
 
     def _touchdown(self, setpoints: SetpointSource, events: List[SimEvent], rule: str) -> None:
         """Touchdown (impact A3, double support) or a scrape fall at the current state."""
-        planned = self.planned_swing_height(setpoints(self.time))
+        setpoint = setpoints(self.time)
+        planned = self.planned_swing_height(setpoint)
         side = _side(self.stance.other)
         rel = self._tip_rel(self.theta)
-        if planned > self.config.scrape_clearance:
+        if setpoint.planned and planned > self.config.scrape_clearance:
             self._fall(events, f'{side} swing tip touched the ground mid-swing (planned '
                        f'height {planned:.4f} m > {self.config.scrape_clearance} m)',
                        {'planned_height': planned, 'x': self.stance_x + rel[0]})
@@ -537,8 +542,10 @@ class HybridSimulator:
         if rear[1] <= 0.0:
             reason = 'normal force'
         else:
-            planned = -self.planned_swing_height(setpoints(self.time))
-            if planned > self.config.plan_contact_height and self._rear_would_rise(lam):
+            setpoint = setpoints(self.time)
+            planned = -self.planned_swing_height(setpoint)
+            if (setpoint.planned and planned > self.config.plan_contact_height
+                    and self._rear_would_rise()):
                 reason = 'plan'
         if reason is None:
             return False
@@ -550,7 +557,7 @@ class HybridSimulator:
                                 'plan': float(reason == 'plan')}))
         return True
 
-    def _rear_would_rise(self, lam: np.ndarray) -> bool:
+    def _rear_would_rise(self) -> bool:
         """Whether the rear tip, released, accelerates upwards (else it stays pressed)."""
         theta, dtheta = self.theta[EXCHANGE], self.dtheta[EXCHANGE]
         tgen = self._b[self.stance.other, ContactMode.SINGLE] @ self.torque

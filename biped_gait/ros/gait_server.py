@@ -3,7 +3,8 @@
 Parameters: every gait parameter of :data:`biped_gait.parameters.PARAMETER_SPECS`
 (same names, units, ranges; defaults from ``config/gait.yaml``) and the read-only
 node parameters ``control_rate`` [Hz], ``horizon`` [points], ``frame_id``,
-``autostart`` and ``robot`` (set them at launch: ``--ros-args -p control_rate:=1000``).
+``autostart``, ``realtime_priority`` and ``robot`` (set them at launch:
+``--ros-args -p control_rate:=1000``).
 
 Every change goes through one path, :meth:`GaitServer._try_apply`: full synthesis
 and validation; accepted -> the new gait is published on ``~/gait`` and ``~/report``
@@ -27,16 +28,17 @@ setpoint plus ``horizon`` look-ahead points), ``~/zmp`` and ``~/com``
 (PointStamped, every tick), ``~/report`` (transient local), ``/robot_description``
 (transient local), ``~/markers`` (~30 Hz), ``~/stream_stats`` (1 Hz).
 
-Timing: a dedicated thread paces the stream to absolute ``perf_counter`` deadlines
-(sleep, then spin the last :data:`SPIN_SECONDS`); services and parameters run on
-``rclpy.experimental.EventsExecutor``. ``create_timer`` on a SingleThreadedExecutor
-skips ~4 % of ticks at 1 kHz (``../shared/rclpy-timing-facts.md``). Tick ``k``'s
-setpoint time (``header.stamp``) is ``t0 + k / control_rate`` exactly; a late
-tick is still published (catch-up), never skipped. Messages are pre-serialized in
+Timing: a dedicated thread (SCHED_FIFO when permitted) paces the stream to absolute
+``perf_counter`` deadlines (sleep, then spin the last :data:`SPIN_SECONDS`); services
+and parameters run on ``rclpy.experimental.EventsExecutor``. ``create_timer`` on a
+SingleThreadedExecutor skips ~4 % of ticks at 1 kHz (``../shared/rclpy-timing-facts.md``).
+Tick ``k``'s setpoint time (``header.stamp``) is ``t0 + k / control_rate`` exactly; a
+late tick is still published (catch-up), never skipped. Messages are pre-serialized in
 chunks (:mod:`biped_gait.ros.conversions`); the tick loop only writes the stamp.
 """
 
 import collections
+import os
 import sys
 import threading
 import time
@@ -92,7 +94,13 @@ SWITCH_INTERVAL = 1e-4
 #: Latenesses kept for the statistics (p50/p99 of the last so many ticks).
 STATS_WINDOW = 1000
 
-NODE_PARAMETERS = ('control_rate', 'horizon', 'frame_id', 'autostart', 'robot')
+#: Default SCHED_FIFO priority of the stream thread (as ros2_control's controller
+#: manager: tried, and a warning if not permitted). On this 2-core VM with other load,
+#: p99 lateness at 1 kHz is ~3 ms with normal scheduling and ~0.15 ms with SCHED_FIFO.
+DEFAULT_REALTIME_PRIORITY = 50
+
+NODE_PARAMETERS = ('control_rate', 'horizon', 'frame_id', 'autostart', 'robot',
+                   'realtime_priority')
 
 _LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
@@ -208,6 +216,7 @@ class GaitServer(Node):
         self._lateness = np.zeros(STATS_WINDOW)
         self._marker_every = max(int(round(self._rate / MARKER_RATE)), 1)
         self._halt = threading.Event()
+        self._realtime = False
 
         self._publish_description()
         self._publish_gait(prepared, result, self._params, 0)
@@ -233,6 +242,10 @@ class GaitServer(Node):
             'Frame of ~/zmp, ~/com and ~/markers (x forward, z up)'))
         self.declare_parameter('autostart', True, _node_descriptor(
             'Walk from start-up (true) or hold the initial posture until ~/start'))
+        self.declare_parameter('realtime_priority', DEFAULT_REALTIME_PRIORITY, _node_descriptor(
+            'SCHED_FIFO priority of the stream thread (0: normal scheduling); needs '
+            'CAP_SYS_NICE or an rtprio limit, else normal scheduling with a warning',
+            (0, 99)))
         self.declare_parameter('robot', 'paper', _node_descriptor(
             "Robot model: 'paper' (Table I), a name in config/robots/ or a YAML path"))
 
@@ -463,6 +476,7 @@ class GaitServer(Node):
     def _stream_loop(self) -> None:
         """Publish tick after tick at absolute deadlines; never skip one."""
         try:
+            self._set_realtime(int(self._value('realtime_priority')))
             self._m0 = time.perf_counter() + START_DELAY
             self._t0 = self.get_clock().now().nanoseconds + int(START_DELAY * 1e9)
             tick = 0
@@ -497,6 +511,18 @@ class GaitServer(Node):
                 self.get_logger().fatal(f'stream thread stopped: {type(err).__name__}: {err}')
                 raise
 
+    def _set_realtime(self, priority: int) -> None:
+        """Make the calling (stream) thread SCHED_FIFO at ``priority`` if permitted."""
+        if priority <= 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            self._realtime = True
+        except (AttributeError, OSError) as err:
+            self.get_logger().warning(
+                f'stream thread keeps normal scheduling (SCHED_FIFO {priority}: {err}); '
+                'expect ms-level jitter on a loaded machine')
+
     def _publish_markers(self, entry: _Entry, stamp: int) -> None:
         w, i = entry.window, entry.row
         figure = stick_figure(w.positions[i], w.stance[i], w.stance_tip[i], self._robot)
@@ -525,6 +551,7 @@ class GaitServer(Node):
                 'lateness_p99_s': float(recent[min(int(0.99 * len(recent)),
                                                    len(recent) - 1)]),
                 'control_rate_hz': self._rate, 'horizon': self._horizon,
+                'realtime': self._realtime,
                 'start_stamp_ns': self._t0 if self._t0 is not None else '',
                 'tick': tick, **state}
 
@@ -564,12 +591,17 @@ class _TemplateCache:
 
 
 def _spin(node: Node) -> None:
-    """Spin on an EventsExecutor; an exception in a callback is logged, not fatal."""
+    """Spin on an EventsExecutor; an exception in a callback is logged, not fatal.
+
+    ``spin_once`` in a loop: ``EventsExecutor.spin()`` (rclpy 7.1) does not return
+    on shutdown (SIGINT, SIGTERM, ``try_shutdown``); ``spin_once`` raises
+    KeyboardInterrupt or ExternalShutdownException as the executors do.
+    """
     executor = EventsExecutor()
     executor.add_node(node)
     while rclpy.ok():
         try:
-            executor.spin()
+            executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             raise
         except Exception as err:            # noqa: B902 -- keep serving
