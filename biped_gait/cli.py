@@ -1,4 +1,4 @@
-"""Command line ``biped-gait``: synthesize, figures, sweep, stability (or ``python -m biped_gait``).
+"""Command line ``biped-gait``: synthesize, figures, sweep, stability (``python -m biped_gait``).
 
 Exit status 0 on success, 2 when the parameters are invalid or infeasible (the
 validation message goes to stderr), 1 on other errors.
