@@ -49,7 +49,7 @@ test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q -p no:cacheprovider $(PYTEST_ARGS) test
 
 demo: $(STAMP)
-	$(VENV)/bin/python -m biped_gait.demo $(strip $(DEMO_ARGS))
+	$(VENV)/bin/python -m biped_gait.ros.demo $(strip $(DEMO_ARGS))
 
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/run_all.py

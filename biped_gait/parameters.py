@@ -93,7 +93,8 @@ _SPECS = (
                   'Hip velocity at touchdown V_h2 (eqs 22-23); '
                   '"auto" maximises the double-support ZMP margin.', 0.0, 3.0, auto=True),
     ParameterSpec('friction_coefficient', 'mu', '-',
-                  'Tip-ground friction coefficient mu: |F_x/F_y| < mu (Section 2.1).',
+                  'Tip-ground friction coefficient mu: no slip while -mu < F_x/F_y < mu '
+                  '(Section 2.1, corrected).',
                   0.05, 2.0),
 )
 

@@ -384,6 +384,20 @@ class GraphRecorder:
 
     # -- statistics -----------------------------------------------------------------------------
 
+    def final_counts(self) -> Dict[str, str]:
+        """Totals and per-topic counts as MCAP metadata (``recorder_stats``) strings."""
+        totals = TopicStats()
+        out: Dict[str, str] = {}
+        for topic, stats in sorted(self.stats.items()):
+            totals.received += stats.received
+            totals.written += stats.written
+            totals.dropped += stats.dropped
+            out[f'{topic}.received'] = str(stats.received)
+            out[f'{topic}.dropped'] = str(stats.dropped)
+        out.update(received=str(totals.received), written=str(totals.written),
+                   dropped=str(totals.dropped))
+        return out
+
     def diagnostics(self) -> DiagnosticArray:
         """The counters as a DiagnosticArray: one status for the bag, one per topic."""
         array = DiagnosticArray()
@@ -451,6 +465,8 @@ class GraphRecorder:
                 continue
         self._thread.join()
         try:
+            if self.writer.started and not self.writer.finished:
+                self.writer.add_metadata('recorder_stats', self.final_counts())
             self.writer.finish()
         except BagError as err:
             self._log('error', f'cannot finish the bag: {err}')

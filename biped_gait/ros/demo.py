@@ -1,0 +1,247 @@
+"""The main job: walk the simulated biped, record the bag, draw the figures.
+
+``make demo`` (or ``python -m biped_gait.ros.demo``) starts ``gait_server`` and
+``biped_sim`` as separate processes over DDS (an own ROS_DOMAIN_ID, discovery on
+localhost), synthesises the gait of the params file through
+``/gait_server/synthesize``, walks ``--steps`` steps, stops both nodes with SIGINT
+and writes ``runs/<timestamp>/``:
+
+* ``bag/`` — the rosbag2/MCAP recording (open it in Foxglove),
+* ``figures/`` — the paper's figures 3-6 and the simulated-vs-planned figures,
+* ``summary.json`` — the numbers of the table printed at the end,
+* ``logs/`` — the nodes' output.
+
+Exit status 0 when the walk succeeded; 1 with a message when something failed
+(a fall, a dropped message, a node that died, a rejected gait, a timeout).
+"""
+
+import argparse
+import datetime
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Dict, List, Optional
+
+from biped_gait.exceptions import BipedGaitError
+from biped_gait.parameters import default_parameters, GaitParameters, read_parameter_file
+from biped_gait.resources import config_path
+
+NODES = {'gait_server': 'biped_gait.ros.gait_server', 'biped_sim': 'biped_gait.ros.biped_sim'}
+
+
+class Supervisor:
+    """The node processes of one run, with their logs."""
+
+    def __init__(self, run_dir: Path, env: Dict[str, str]) -> None:
+        """Prepare ``run_dir/logs``."""
+        self.logs = run_dir / 'logs'
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self.env = env
+        self.procs: Dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, ros_args: List[str]) -> None:
+        """Start ``python -m <module> --ros-args ...`` with its output in logs/<name>.log."""
+        log = open(self.logs / f'{name}.log', 'wb')
+        self.procs[name] = subprocess.Popen(
+            [sys.executable, '-m', NODES[name], '--ros-args', *ros_args],
+            stdout=log, stderr=subprocess.STDOUT, env=self.env, stdin=subprocess.DEVNULL)
+
+    def died(self) -> Optional[str]:
+        """A message if a node has exited, else None."""
+        for name, proc in self.procs.items():
+            if proc.poll() is not None:
+                return (f'{name} died (exit code {proc.returncode}); see '
+                        f'{self.logs / (name + ".log")}')
+        return None
+
+    def stop(self, name: str, timeout: float = 20.0) -> Optional[int]:
+        """SIGINT, then wait; SIGKILL after ``timeout``. Return the exit code."""
+        proc = self.procs.get(name)
+        if proc is None:
+            return None
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        return proc.returncode
+
+    def kill_all(self) -> None:
+        """End every process still running."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def _environment(domain_id: Optional[int]) -> Dict[str, str]:
+    env = dict(os.environ)
+    if domain_id is None:
+        domain_id = int(env.get('ROS_DOMAIN_ID', 0)) or 20 + os.getpid() % 70
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def print_table(summary: Dict[str, object]) -> None:
+    """The summary as a readable table on stdout."""
+    def fmt(v):
+        if isinstance(v, float):
+            return f'{v:.4g}'
+        return str(v)
+    rows = [
+        ('steps walked', summary['steps']), ('falls', summary['falls']),
+        ('stability margin (plan) [m]', summary['plan']['stability_margin']),
+        ('DS ZMP margin (simulated) [m]', summary['ds_zmp_margin_min_m']),
+        ('mean speed plan / sim [m/s]',
+         f"{summary['plan']['mean_speed']:.4f} / {summary['mean_speed_sim']:.4f}"),
+        ('impact velocity jump (max) [rad/s]', summary['impact_velocity_jump_max']),
+        ('peak joint torque (plan) [N m]', summary['plan']['peak_joint_torque']),
+        ('peak joint torque (sim) [N m]', max(summary['peak_torques_sim'].values())),
+        ('tracking RMS (max over joints) [rad]', summary['tracking_rms_max_rad']),
+        ('max friction ratio (sim) / mu',
+         f"{summary['max_friction_ratio']:.4f} / {summary['friction_coefficient']:g}"),
+        ('touchdown timing error mean / max [ms]',
+         f"{summary['touchdown_timing_error_mean_ms']:.3f} / "
+         f"{summary['touchdown_timing_error_max_ms']:.3f}"),
+        ('messages recorded', summary['messages_recorded']),
+        ('messages dropped', summary['recorder'].get('dropped', '?')),
+        ('wall time [s]', summary['wall_time_s']),
+    ]
+    width = max(len(r[0]) for r in rows)
+    print('\n'.join(f'  {name:{width}s}  {fmt(value)}' for name, value in rows))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the main job; return the exit status."""
+    wall = time.monotonic()
+    params_file = Path(args.params_file) if args.params_file else config_path('gait.yaml')
+    values = read_parameter_file(params_file)
+    try:
+        params = GaitParameters.from_mapping(values, default_parameters())
+        from biped_gait.synthesis import synthesize
+        planned = synthesize(params)
+    except BipedGaitError as err:
+        print(f'[demo] the parameters of {params_file} give no gait: {err}', file=sys.stderr)
+        return 1
+    stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+    run_dir = Path(args.out) / stamp
+    suffix = 1
+    while run_dir.exists():
+        run_dir = Path(args.out) / f'{stamp}_{suffix}'
+        suffix += 1
+    run_dir.mkdir(parents=True)
+    bag_dir = run_dir / 'bag'
+    env = _environment(args.domain_id)
+    print(f'[demo] run directory {run_dir} (ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
+          f'discovery {env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})', flush=True)
+    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
+                                           'RMW_IMPLEMENTATION')})
+    procs = Supervisor(run_dir, env)
+    rate = str(args.rate)
+    procs.start('gait_server', ['--params-file', str(params_file), '-p', 'autostart:=false',
+                                '-p', f'control_rate:={rate}'])
+    procs.start('biped_sim', ['-p', f'bag_dir:={bag_dir}', '-p', f'control_rate:={rate}',
+                              '-p', f'friction_coefficient:={params.friction_coefficient}'])
+    failures: List[str] = []
+    import rclpy
+    from biped_gait.ros.walk_driver import WalkDriver
+    rclpy.init(args=[])
+    driver = WalkDriver()
+    try:
+        def progress(event: Dict[str, str]) -> None:
+            kind = event.get('kind')
+            if kind == 'touchdown':
+                jumps = [abs(float(v)) for k, v in event.items()
+                         if k.startswith('velocity_jump.')]
+                print(f'[demo] step {driver.outcome.steps:3d}/{args.steps}  t={float(event.get("time", 0)):7.3f} s'
+                      f'  impact jump {max(jumps, default=0.0):.2e} rad/s', flush=True)
+            elif kind not in ('liftoff',):
+                print(f'[demo] {kind}: {event.get("message", "")}', flush=True)
+        driver.on_event = progress
+        print(f'[demo] synthesising and walking {args.steps} steps at {rate} Hz ...', flush=True)
+        outcome = driver.walk(args.steps, values, args.timeout, procs.died)
+        if outcome.failure:
+            failures.append(outcome.failure)
+        driver.spin_for(0.5)           # let the last double support be recorded
+    except (RuntimeError, TimeoutError) as err:
+        failures.append(str(err))
+    finally:
+        driver.destroy_node()
+        rclpy.try_shutdown()
+        codes = {name: procs.stop(name) for name in ('biped_sim', 'gait_server')}
+        procs.kill_all()
+    for name, code in codes.items():
+        if code not in (0, None, -signal.SIGINT):
+            failures.append(f'{name} exited with code {code}; see {procs.logs / name}.log')
+    summary = _analyse(run_dir, bag_dir, planned, params, args, failures)
+    summary['wall_time_s'] = round(time.monotonic() - wall, 2)
+    summary['failures'] = failures
+    (run_dir / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
+    if 'steps' in summary:
+        print_table(summary)
+    print(f'[demo] wrote {run_dir}/ (bag/, figures/, summary.json)')
+    if failures:
+        print('[demo] FAILED:\n  ' + '\n  '.join(failures), file=sys.stderr)
+        return 1
+    return 0
+
+
+def _analyse(run_dir: Path, bag_dir: Path, planned, params, args,
+             failures: List[str]) -> Dict[str, object]:
+    from biped_gait.figures import write_figures
+    from biped_gait.walk_analysis import read_walk, summarize, write_walk_figures
+    write_figures(planned.gait, run_dir / 'figures')
+    plan = planned.report.as_dict()
+    try:
+        record = read_walk(bag_dir)
+    except (OSError, ValueError) as err:
+        failures.append(f'cannot read the bag {bag_dir}: {err}')
+        return {'plan': plan}
+    summary = summarize(record, planned.gait.robot, params.friction_coefficient)
+    summary['plan'] = {k: plan[k] for k in ('stability_margin', 'mean_speed', 'T_m', 'V_h1',
+                                            'V_h2', 'peak_joint_torque', 'max_friction_ratio',
+                                            'cost_of_transport')}
+    write_walk_figures(record, planned.gait.robot, params.friction_coefficient,
+                       run_dir / 'figures')
+    if summary['steps'] < args.steps:
+        failures.append(f"walked {summary['steps']} of {args.steps} steps")
+    if summary['falls']:
+        failures.append('the biped fell')
+    dropped = int(summary['recorder'].get('dropped', 0) or 0)
+    if dropped:
+        failures.append(f'{dropped} messages dropped by the recorder')
+    if not summary['recorder']:
+        failures.append('the bag has no recorder statistics (was it finished?)')
+    return summary
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Arguments of the main job."""
+    parser = argparse.ArgumentParser(prog='biped-gait-demo',
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument('--steps', type=int, default=20, help='steps to walk (default 20)')
+    parser.add_argument('--params-file', default=None,
+                        help='ROS 2 params file with the gait (default config/gait.yaml)')
+    parser.add_argument('--rate', type=int, default=500, help='control rate [Hz] (default 500)')
+    parser.add_argument('--out', default='runs', help='parent of the run directory')
+    parser.add_argument('--timeout', type=float, default=120.0, help='walk timeout [s]')
+    parser.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID to use')
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point of ``make demo``."""
+    return run(build_parser().parse_args(argv))
+
+
+if __name__ == '__main__':
+    sys.exit(main())

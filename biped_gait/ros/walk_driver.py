@@ -1,0 +1,164 @@
+"""walk_driver: synthesise a gait on the gait server, walk N steps, stop.
+
+The client side of the main job, as a node of its own so that a launch file can
+run it (``launch/walk.launch.py``) and the demo can drive it in-process: it calls
+``/gait_server/synthesize`` with the parameters of a params file, then
+``/gait_server/start``, counts the simulator's touchdowns on ``/biped_sim/events``
+and calls ``/gait_server/stop`` after ``steps`` of them. A ``fall`` event, a
+rejected synthesis or a timeout end the walk with a failure.
+"""
+
+from dataclasses import dataclass, field
+import sys
+import time
+from typing import Callable, Dict, List, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParametersAtomically
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from biped_gait.parameters import read_parameter_file
+from biped_gait.resources import config_path
+
+
+def parameter_messages(values: Dict[str, object]) -> List[ParameterMsg]:
+    """rcl_interfaces/Parameter messages for gait parameter values (numbers or 'auto')."""
+    out = []
+    for name, value in values.items():
+        if isinstance(value, str):
+            pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+        else:
+            pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+        out.append(ParameterMsg(name=name, value=pv))
+    return out
+
+
+@dataclass
+class WalkOutcome:
+    """What happened: steps walked, events seen, and the failure if any."""
+
+    steps: int = 0
+    events: List[Dict[str, str]] = field(default_factory=list)
+    failure: Optional[str] = None
+
+
+class WalkDriver(Node):
+    """Client of the gait server and listener of the simulator's events."""
+
+    def __init__(self, server: str = '/gait_server', sim: str = '/biped_sim') -> None:
+        """Create the service clients and the event subscription."""
+        super().__init__('walk_driver')
+        self.declare_parameter('steps', 20)
+        self.declare_parameter('params_file', str(config_path('gait.yaml')))
+        self.declare_parameter('timeout', 120.0)
+        self._synthesize = self.create_client(SetParametersAtomically, f'{server}/synthesize')
+        self._start = self.create_client(Trigger, f'{server}/start')
+        self._stop = self.create_client(Trigger, f'{server}/stop')
+        self.outcome = WalkOutcome()
+        self.create_subscription(DiagnosticArray, f'{sim}/events', self._on_events,
+                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self._executor = SingleThreadedExecutor()
+        self._executor.add_node(self)
+        self.on_event: Callable[[Dict[str, str]], None] = lambda event: None
+
+    def _on_events(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            event = {kv.key: kv.value for kv in status.values}
+            event['message'] = status.message
+            self.outcome.events.append(event)
+            if event.get('kind') == 'touchdown':
+                self.outcome.steps += 1
+            elif event.get('kind') == 'fall' and self.outcome.failure is None:
+                self.outcome.failure = f'the biped fell: {status.message}'
+            self.on_event(event)
+
+    def spin_for(self, seconds: float) -> None:
+        """Process callbacks for ``seconds``."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self._executor.spin_once(timeout_sec=min(0.05, max(end - time.monotonic(), 0)))
+
+    def _call(self, client, request, timeout: float):
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f'service {client.srv_name} not available after {timeout:g} s')
+        future = client.call_async(request)
+        end = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > end:
+                raise TimeoutError(f'service {client.srv_name} did not answer in {timeout:g} s')
+            self._executor.spin_once(timeout_sec=0.05)
+        return future.result()
+
+    def synthesize(self, values: Dict[str, object], timeout: float = 30.0) -> None:
+        """Call ~/synthesize; raise RuntimeError with the server's reason if rejected."""
+        request = SetParametersAtomically.Request(parameters=parameter_messages(values))
+        result = self._call(self._synthesize, request, timeout).result
+        if not result.successful:
+            raise RuntimeError(f'gait rejected by the gait server: {result.reason}')
+
+    def trigger(self, which: str, timeout: float = 10.0) -> str:
+        """Call ~/start or ~/stop; return its message (RuntimeError if unsuccessful)."""
+        client = self._start if which == 'start' else self._stop
+        response = self._call(client, Trigger.Request(), timeout)
+        if not response.success:
+            raise RuntimeError(f'{which} failed: {response.message}')
+        return response.message
+
+    def walk(self, steps: int, values: Dict[str, object], timeout: float,
+             alive: Callable[[], Optional[str]] = lambda: None) -> WalkOutcome:
+        """Synthesise, start, wait for ``steps`` touchdowns (or a fall/timeout), stop.
+
+        ``alive`` returns a failure message when a supervised process died.
+        """
+        self.synthesize(values)
+        self.trigger('start')
+        end = time.monotonic() + timeout
+        while self.outcome.steps < steps and self.outcome.failure is None:
+            self.spin_for(0.05)
+            died = alive()
+            if died:
+                self.outcome.failure = died
+            elif time.monotonic() > end:
+                self.outcome.failure = (f'timeout: {self.outcome.steps} of {steps} steps '
+                                        f'after {timeout:g} s')
+        try:
+            self.trigger('stop')
+        except (RuntimeError, TimeoutError) as err:
+            self.outcome.failure = self.outcome.failure or str(err)
+        return self.outcome
+
+
+def main(args=None) -> int:
+    """Run the driver once with its parameters (steps, params_file, timeout)."""
+    rclpy.init(args=args)
+    node = WalkDriver()
+    code = 0
+    try:
+        steps = int(node.get_parameter('steps').value)
+        values = read_parameter_file(node.get_parameter('params_file').value)
+        node.on_event = lambda e: node.get_logger().info(
+            f"{e.get('kind')}: {e.get('message', '')}")
+        outcome = node.walk(steps, values, float(node.get_parameter('timeout').value))
+        if outcome.failure:
+            node.get_logger().error(outcome.failure)
+            code = 1
+        else:
+            node.get_logger().info(f'walked {outcome.steps} steps')
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (RuntimeError, TimeoutError, OSError) as err:
+        node.get_logger().error(str(err))
+        code = 1
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
