@@ -106,7 +106,8 @@ class PreparedGait:
             of samples is reused forever; otherwise the gait is sampled in windows).
         cycle: the gait sampled at ``arange(cycle_ticks) / rate`` (Gait.sample_cycle).
         hold_efforts: static double-support joint torques (2, 6) [N m] of the
-            postures ending step 0 (row 0) and step 1 (row 1).
+            postures ending step 0 (row 0) and step 1 (row 1), computed on first use
+            (:meth:`GaitStream.prepare_stop` does it outside any lock).
     """
 
     def __init__(self, gait: Gait, rate: float, cycle: Optional[GaitSamples] = None) -> None:
@@ -119,7 +120,14 @@ class PreparedGait:
             cycle = gait.sample_cycle(self.rate)
         self.cycle = cycle
         self._shifted: Dict[float, GaitSamples] = {0.0: cycle}
-        self.hold_efforts = static_double_support_efforts(gait)
+        self._hold_efforts: Optional[np.ndarray] = None
+
+    @property
+    def hold_efforts(self) -> np.ndarray:
+        """Static torques (2, 6) [N m] of the postures ending steps 0 and 1 (computed once)."""
+        if self._hold_efforts is None:
+            self._hold_efforts = static_double_support_efforts(self.gait)
+        return self._hold_efforts
 
     def cycle_at(self, fraction: float) -> GaitSamples:
         """The cycle sampled at ``(arange(cycle_ticks) + fraction) / rate`` (cached)."""
@@ -211,8 +219,8 @@ class GaitTrack:
             rel = index * self._window + np.arange(self._window)
             samples = self.gait.sample(self.start_time + rel / self.rate)
             self._windows[index] = samples
-            for old in [w for w in self._windows if w < index - 1]:
-                self._windows.pop(old, None)
+            for old in [w for w in list(self._windows) if w < index - 4]:
+                self._windows.pop(old, None)       # list(): another thread may insert
         return samples
 
     def prefetch(self, until_tick: int) -> None:
@@ -418,6 +426,12 @@ class GaitStream:
         for segment in list(self.segments):
             if isinstance(segment.source, GaitTrack):
                 segment.source.prefetch(until_tick)
+
+    def prepare_stop(self) -> None:
+        """Compute what :meth:`stop` needs (static torques), so that it is cheap."""
+        for segment in list(self.segments):
+            if isinstance(segment.source, GaitTrack):
+                segment.source.prepared.hold_efforts
 
     # -- requests --------------------------------------------------------------
     def switch_gait(self, prepared: PreparedGait, earliest: int) -> Optional[int]:

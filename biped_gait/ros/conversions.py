@@ -15,7 +15,7 @@ z up); the gait's world (x forward, y up) maps to ROS (x, 0, y).
 """
 
 import struct
-from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+from typing import Dict, Iterable, List, Mapping, Sequence, Tuple
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -75,6 +75,22 @@ class _CdrWriter:
 def set_stamp(buffer: bytearray, ns: int) -> None:
     """Write ``header.stamp`` = ``ns`` [ns since the epoch] into a serialized message."""
     _STAMP.pack_into(buffer, STAMP_OFFSET, *divmod(ns, _NS))
+
+
+def with_stamps(block: np.ndarray, stamps: np.ndarray) -> np.ndarray:
+    """Serialized messages (K, size) with ``header.stamp`` of row k = ``stamps[k]`` [ns]."""
+    out = np.ascontiguousarray(block).copy()
+    fields = np.empty((len(stamps), 2), dtype='<u4')
+    fields[:, 0], fields[:, 1] = np.divmod(np.asarray(stamps, dtype=np.int64), _NS)
+    out[:, STAMP_OFFSET:STAMP_OFFSET + 8] = fields.view(np.uint8).reshape(len(stamps), 8)
+    return out
+
+
+def split(block: np.ndarray) -> List[bytes]:
+    """One ``bytes`` per row of serialized messages (K, size), what publish() takes."""
+    raw = block.tobytes()
+    size = block.shape[1]
+    return [raw[i:i + size] for i in range(0, len(raw), size)]
 
 
 def read_stamp(data: bytes) -> int:
@@ -317,46 +333,60 @@ _COLOURS = {'stick': (0.9, 0.9, 0.9, 1.0), 'torso': (0.35, 0.45, 0.75, 1.0),
             'support': (0.1, 0.8, 0.2, 1.0)}
 
 
-def _marker(kind: int, ns: str, frame_id: str, stamp: int, scale: float,
-            points: Optional[np.ndarray] = None,
-            position: Optional[Sequence[float]] = None) -> Marker:
+def _marker(kind: int, ns: str, frame_id: str, scale: float, points: int = 0) -> Marker:
     marker = Marker(type=kind, ns=ns, id=0, action=Marker.ADD)
     marker.header.frame_id = frame_id
-    marker.header.stamp = time_msg(stamp)
     marker.pose.orientation.w = 1.0
     marker.scale.x = marker.scale.y = marker.scale.z = scale
-    marker.color = ColorRGBA(r=_COLOURS[ns][0], g=_COLOURS[ns][1], b=_COLOURS[ns][2],
-                             a=_COLOURS[ns][3])
-    if points is not None:
-        marker.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in points]
-    if position is not None:
-        marker.pose.position = Point(x=float(position[0]), y=float(position[1]),
-                                     z=float(position[2]))
+    r, g, b, a = _COLOURS[ns]
+    marker.color = ColorRGBA(r=r, g=g, b=b, a=a)
+    marker.points = [Point() for _ in range(points)]
     return marker
 
 
-def marker_array(figure: Mapping[str, np.ndarray], zmp: float, com: np.ndarray,
-                 support: Tuple[float, float], frame_id: str, stamp: int) -> MarkerArray:
+class MarkerBuilder:
     """~/markers: stick figure, torso, ZMP and CoM spheres, support segment.
 
+    One MarkerArray is built once and updated in place (creating rosidl message
+    objects is what costs in Python: 0.4 ms per array): :meth:`update` takes ~5 us.
+
     Args:
-        figure: world points (2,) of 'stance_tip', 'stance_knee', 'hip', 'head',
-            'swing_knee', 'swing_tip' [m] (x forward, y up).
-        zmp: ZMP x [m] (on the ground).
-        com: CoM (2,) world [m].
-        support: (rear, front) world x of the support segment [m].
-        frame_id: frame of every marker.
-        stamp: header stamp [ns].
+        frame_id: frame of every marker (ROS axes: x forward, z up).
     """
-    chain = ('stance_tip', 'stance_knee', 'hip', 'swing_knee', 'swing_tip')
-    legs = ros_points(np.array([figure[k] for k in chain]))
-    torso = ros_points(np.array([figure['hip'], figure['head']]))
-    ground = np.array([[support[0], 0.0, 0.0], [support[1], 0.0, 0.0]])
-    return MarkerArray(markers=[
-        _marker(Marker.LINE_STRIP, 'stick', frame_id, stamp, 0.02, legs),
-        _marker(Marker.LINE_STRIP, 'torso', frame_id, stamp, 0.04, torso),
-        _marker(Marker.SPHERE, 'zmp', frame_id, stamp, 0.04, position=(zmp, 0.0, 0.0)),
-        _marker(Marker.SPHERE, 'com', frame_id, stamp, 0.05,
-                position=(com[0], 0.0, com[1])),
-        _marker(Marker.LINE_STRIP, 'support', frame_id, stamp, 0.015, ground),
-    ])
+
+    _CHAIN = ('stance_tip', 'stance_knee', 'hip', 'swing_knee', 'swing_tip')
+
+    def __init__(self, frame_id: str) -> None:
+        self.legs = _marker(Marker.LINE_STRIP, 'stick', frame_id, 0.02, len(self._CHAIN))
+        self.torso = _marker(Marker.LINE_STRIP, 'torso', frame_id, 0.04, 2)
+        self.zmp = _marker(Marker.SPHERE, 'zmp', frame_id, 0.04)
+        self.com = _marker(Marker.SPHERE, 'com', frame_id, 0.05)
+        self.support = _marker(Marker.LINE_STRIP, 'support', frame_id, 0.015, 2)
+        self.array = MarkerArray(markers=[self.legs, self.torso, self.zmp, self.com,
+                                          self.support])
+
+    def update(self, figure: Mapping[str, np.ndarray], zmp: float, com: np.ndarray,
+               support: Tuple[float, float], stamp: int) -> MarkerArray:
+        """The markers of one posture (the same MarkerArray object, updated).
+
+        Args:
+            figure: world points (2,) of 'stance_tip', 'stance_knee', 'hip', 'head',
+                'swing_knee', 'swing_tip' [m] (x forward, y up).
+            zmp: ZMP x [m] (on the ground).
+            com: CoM (2,) world [m].
+            support: (rear, front) world x of the support segment [m].
+            stamp: header stamp [ns].
+        """
+        sec, nanosec = divmod(int(stamp), _NS)
+        for marker in self.array.markers:
+            marker.header.stamp.sec = sec
+            marker.header.stamp.nanosec = nanosec
+        for point, name in zip(self.legs.points, self._CHAIN):
+            point.x, point.z = float(figure[name][0]), float(figure[name][1])
+        for point, name in zip(self.torso.points, ('hip', 'head')):
+            point.x, point.z = float(figure[name][0]), float(figure[name][1])
+        self.zmp.pose.position.x = float(zmp)
+        self.com.pose.position.x, self.com.pose.position.z = float(com[0]), float(com[1])
+        self.support.points[0].x, self.support.points[1].x = float(support[0]), \
+            float(support[1])
+        return self.array

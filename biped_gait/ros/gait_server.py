@@ -33,8 +33,10 @@ Timing: a dedicated thread (SCHED_FIFO when permitted) paces the stream to absol
 and parameters run on ``rclpy.experimental.EventsExecutor``. ``create_timer`` on a
 SingleThreadedExecutor skips ~4 % of ticks at 1 kHz (``../shared/rclpy-timing-facts.md``).
 Tick ``k``'s setpoint time (``header.stamp``) is ``t0 + k / control_rate`` exactly; a
-late tick is still published (catch-up), never skipped. Messages are pre-serialized in
-chunks (:mod:`biped_gait.ros.conversions`); the tick loop only writes the stamp.
+late tick is still published (catch-up), never skipped. A producer thread (normal
+priority) pre-serializes the messages in chunks, stamps included
+(:mod:`biped_gait.ros.conversions`), :data:`LEAD_SECONDS` ahead, and publishes the
+markers; the stream thread only publishes bytes.
 """
 
 import collections
@@ -69,21 +71,25 @@ from biped_gait.parameters import (AUTO, default_parameters, GaitParameters,
 from biped_gait.resources import urdf_path
 from biped_gait.robot import load_robot, RobotModel
 from biped_gait.ros import conversions
-from biped_gait.stream import GaitStream, PreparedGait, stamp_ns, stick_figure
+from biped_gait.stream import GaitStream, PreparedGait, Setpoints, stamp_ns, stick_figure
 from biped_gait.synthesis import SynthesisResult, synthesize
 
 #: Default look-ahead points per streamed message. 10 points are 20 ms at 500 Hz and
 #: 10 ms at 1 kHz: longer than the 3-15 ms stalls seen on these VMs, so a
 #: JointTrajectoryController keeps interpolating a valid trajectory through a late
-#: message. Pre-serialized, a longer horizon costs the server little, but every
-#: Python subscriber deserializes ~10 us per point (50 points at 1 kHz saturate a
-#: core, rclpy-timing-facts.md): 11 points keep a Python subscriber near 10 % of a
-#: core at 1 kHz. See benchmarks/bench_gait_server.py for the measured costs.
+#: message. Pre-serialized, the horizon costs the server little (measured at 1 kHz:
+#: 21 % of a core with 0 look-ahead points, 26 % with 10, 28 % with 50), but every
+#: Python subscriber that deserializes pays ~10 us per point (50 points at 1 kHz
+#: saturate a core, rclpy-timing-facts.md): 11 points keep one near 10 % of a core.
 DEFAULT_HORIZON = 10
 #: The pacing loop sleeps until this long before a deadline, then spins [s].
-SPIN_SECONDS = 200e-6
-#: Ticks pre-built per chunk (in the stream thread's slack after a publish).
-CHUNK_TICKS = 32
+SPIN_SECONDS = 100e-6
+#: Ticks pre-built per chunk, by the producer thread.
+CHUNK_TICKS = 64
+#: The producer keeps this much pre-built ahead of the stream [s]: requests (switch,
+#: stop, start) act on ticks after it. Off the stream thread, because a chunk costs
+#: ~1 ms of Python when caches are cold (it does between ticks), 5x a hot loop.
+LEAD_SECONDS = 0.1
 #: Marker rate [Hz].
 MARKER_RATE = 30.0
 #: Delay between the start of the stream thread and tick 0 [s].
@@ -96,7 +102,8 @@ STATS_WINDOW = 1000
 
 #: Default SCHED_FIFO priority of the stream thread (as ros2_control's controller
 #: manager: tried, and a warning if not permitted). On this 2-core VM with other load,
-#: p99 lateness at 1 kHz is ~3 ms with normal scheduling and ~0.15 ms with SCHED_FIFO.
+#: at 1 kHz: ~190 ticks in 12 000 later than one period and p99 lateness ~2 ms with
+#: normal scheduling; ~30 late and p99 ~0.3 ms with SCHED_FIFO.
 DEFAULT_REALTIME_PRIORITY = 50
 
 NODE_PARAMETERS = ('control_rate', 'horizon', 'frame_id', 'autostart', 'robot',
@@ -105,7 +112,9 @@ NODE_PARAMETERS = ('control_rate', 'horizon', 'frame_id', 'autostart', 'robot',
 _LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-_STREAM = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+# Reliable, and a history of 100 messages (0.1-0.2 s): a subscriber stalled for a few
+# ms on a loaded machine still receives every tick (depth 10 lost some here).
+_STREAM = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
 
@@ -142,30 +151,34 @@ def _node_descriptor(description: str, integer_range: Optional[Tuple[int, int]] 
     return descriptor
 
 
-class _Entry:
-    """One pre-built tick: serialized messages and the row of its setpoints."""
+class _Chunk:
+    """CHUNK_TICKS pre-built ticks: serialized messages (stamps set) and their setpoints."""
 
-    __slots__ = ('tick', 'trajectory', 'zmp', 'com', 'window', 'row')
+    __slots__ = ('first', 'trajectories', 'zmp', 'com', 'window')
 
-    def __init__(self, tick: int, trajectory: bytearray, zmp: bytearray, com: bytearray,
-                 window, row: int) -> None:
-        self.tick = tick
-        self.trajectory = trajectory
+    def __init__(self, first: int, trajectories: List[bytes], zmp: List[bytes],
+                 com: List[bytes], window: Setpoints) -> None:
+        self.first = first
+        self.trajectories = trajectories
         self.zmp = zmp
         self.com = com
         self.window = window
-        self.row = row
 
 
 class GaitServer(Node):
     """The ``gait_server`` node (see the module docstring).
 
     Raises:
-        BipedGaitError: the launch parameters (params file, ``-p``) are invalid or
-            infeasible, or the robot model cannot be loaded.
+        BipedGaitError: the launch parameters (params file, ``-p``) are infeasible,
+            or the robot model cannot be loaded.
+        rclpy.exceptions.InvalidParameterValueException: a launch value is rejected
+            (type, NaN, range), with our reason.
     """
 
     def __init__(self, **kwargs: Any) -> None:
+        # Undeclared names reach the on-set callback, which rejects them by name (rclpy's
+        # own ParameterNotDeclaredException reason lists no name in Jazzy).
+        kwargs.setdefault('allow_undeclared_parameters', True)
         super().__init__('gait_server', **kwargs)
         self._applying = False          # set while we store already-validated values
         self._declaring = True
@@ -201,35 +214,42 @@ class GaitServer(Node):
         self._pub_markers = self.create_publisher(MarkerArray, '~/markers', 10)
         self._pub_stats = self.create_publisher(DiagnosticArray, '~/stream_stats', 10)
 
-        # Stream state. ``_lock`` guards ``_stream`` and ``_produced`` (the first tick
-        # not yet pre-built); ``_ring`` is only touched by the stream thread.
+        # Stream state. ``_lock`` guards ``_stream`` and ``_produced`` (the first tick not
+        # yet pre-built); ``_produce_lock`` keeps chunks in order in ``_ring`` (appended
+        # by the producer, popped by the stream thread).
         self._lock = threading.Lock()
+        self._produce_lock = threading.Lock()
         prepared = PreparedGait(result.gait, self._rate)
         self._stream = GaitStream(prepared, self._horizon, bool(self._value('autostart')))
         self._produced = 0
-        self._ring: Deque[_Entry] = collections.deque()
+        self._ring: Deque[_Chunk] = collections.deque()
+        self._current: Optional[Tuple[_Chunk, int]] = None   # last published (chunk, row)
         self._tick = -1                 # last published tick
-        self._t0: Optional[int] = None  # setpoint time of tick 0 [ns]
-        self._m0 = 0.0                  # perf_counter deadline of tick 0 [s]
+        self._m0 = time.perf_counter() + START_DELAY     # deadline of tick 0 [s]
+        self._t0 = self.get_clock().now().nanoseconds + int(START_DELAY * 1e9)
         self._late_ticks = 0
         self._max_lateness = 0.0
         self._lateness = np.zeros(STATS_WINDOW)
-        self._marker_every = max(int(round(self._rate / MARKER_RATE)), 1)
+        self._markers = conversions.MarkerBuilder(self._frame_id)
         self._halt = threading.Event()
         self._realtime = False
+        self._stream_error = ''
 
         self._publish_description()
-        self._publish_gait(prepared, result, self._params, 0)
+        self._publish_gait(prepared)
+        self._publish_report(prepared, result, self._params, 0)
         self.create_service(SetParametersAtomically, '~/synthesize', self._on_synthesize)
         self.create_service(SetParametersAtomically, '~/validate', self._on_validate)
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
         self.create_timer(1.0, self._publish_stats)
-        self.create_timer(0.5, self._prefetch)
-        self._produce(0)
-        self._thread = threading.Thread(target=self._stream_loop, name='gait_stream',
-                                        daemon=True)
-        self._thread.start()
+        self._produce()
+        self._threads = [threading.Thread(target=self._stream_loop, name='gait_stream',
+                                          daemon=True),
+                         threading.Thread(target=self._producer_loop, name='gait_producer',
+                                          daemon=True)]
+        for thread in self._threads:
+            thread.start()
 
     # -- parameters -------------------------------------------------------------
     def _declare_node_parameters(self) -> None:
@@ -294,7 +314,8 @@ class GaitServer(Node):
                     if param.type_ == Parameter.Type.NOT_SET:
                         return _fail(f'{param.name}: a value is required (cannot be unset)')
                     changes[param.name] = param.value
-                elif param.name not in NODE_PARAMETERS:
+                elif param.name not in NODE_PARAMETERS and not self.has_parameter(param.name):
+                    # (declared ones, e.g. rclpy's use_sim_time, pass; others are unknown)
                     return _fail(f'{param.name}: unknown parameter')
             if not changes:
                 return _ok()
@@ -338,27 +359,34 @@ class GaitServer(Node):
                        f'stability margin {report.stability_margin:.4g} m')
             if dry_run:
                 return _ok(summary)
-            if store:
-                values = params.as_dict()
-                stored = self._store([Parameter(name, value=values[name]) for name in changes])
-                if not stored.successful:
-                    return stored
-            tick = self._adopt(params, result)
+            try:
+                if store:
+                    values = params.as_dict()
+                    stored = self._store([Parameter(name, value=values[name])
+                                          for name in changes])
+                    if not stored.successful:
+                        return stored
+                tick = self._adopt(params, result)
+            except Exception as err:    # noqa: B902 -- not expected; report, keep serving
+                self.get_logger().error(f'applying {dict(changes)} failed: {err!r}')
+                return _fail(f'{", ".join(map(str, changes))}: internal error while applying '
+                             f'{type(err).__name__}: {err}')
             when = 'on ~/start' if tick is None else f'at tick {tick}'
             return _ok(f'{summary}; streamed {when}')
 
     def _adopt(self, params: GaitParameters, result: SynthesisResult) -> Optional[int]:
-        """Make a validated gait current: schedule it, publish ~/gait and ~/report."""
+        """Make a validated gait current: publish ~/gait, schedule it, publish ~/report."""
         prepared = PreparedGait(result.gait, self._rate)
+        self._publish_gait(prepared)
         with self._lock:
             tick = self._stream.switch_gait(prepared, self._produced + self._horizon)
         self._params = params
-        self._publish_gait(prepared, result, params, tick)
+        self._publish_report(prepared, result, params, tick)
         return tick
 
     # -- services ---------------------------------------------------------------
     def _request_changes(self, request: SetParametersAtomically.Request) -> Dict[str, Any]:
-        """Name -> value of a request (raises BipedGaitError-free ValueError on misuse)."""
+        """Name -> value of a request (ValueError with the reason when malformed)."""
         changes: Dict[str, Any] = {}
         for msg in request.parameters:
             name = msg.name
@@ -410,6 +438,7 @@ class GaitServer(Node):
 
     def _on_stop(self, request: Trigger.Request, response: Trigger.Response
                  ) -> Trigger.Response:
+        self._stream.prepare_stop()         # the static torques, outside the lock
         with self._lock:
             tick = self._stream.stop(self._produced + self._horizon)
         response.success = True
@@ -429,57 +458,67 @@ class GaitServer(Node):
 
     def _seconds(self, tick: Optional[int]) -> float:
         """Setpoint time of ``tick`` [s] (ROS time), 0 before the stream started."""
-        if tick is None or self._t0 is None:
+        if tick is None:
             return 0.0
         return stamp_ns(self._t0, tick, self._rate) * 1e-9
 
-    def _publish_gait(self, prepared: PreparedGait, result: SynthesisResult,
-                      params: GaitParameters, tick: Optional[int]) -> None:
-        now = self.get_clock().now().nanoseconds
+    def _publish_gait(self, prepared: PreparedGait) -> None:
+        """~/gait: one cycle from gait time 0 (left stance), stamped now."""
         cycle = prepared.cycle
-        template = self._templates.get(len(cycle))
         self._pub_gait.publish(conversions.gait_trajectory(
-            template, cycle.positions, cycle.velocities, cycle.accelerations, cycle.efforts,
-            now))
+            self._templates.get(len(cycle)), cycle.positions, cycle.velocities,
+            cycle.accelerations, cycle.efforts, self.get_clock().now().nanoseconds))
+
+    def _publish_report(self, prepared: PreparedGait, result: SynthesisResult,
+                        params: GaitParameters, tick: Optional[int]) -> None:
+        """~/report: the synthesis report, the requested parameters, the switch."""
         stream = {'switch_tick': 'on start' if tick is None else tick,
-                  'switch_stamp_ns': '' if tick is None or self._t0 is None
-                  else stamp_ns(self._t0, tick, self._rate),
+                  'switch_stamp_ns': '' if tick is None else stamp_ns(self._t0, tick, self._rate),
                   'control_rate': self._rate, 'horizon': self._horizon,
                   'cycle_ticks': prepared.cycle_ticks, 'periodic': prepared.periodic}
         self._pub_report.publish(conversions.report_array(
-            now, result.report.as_dict(), params.as_dict(), stream, self._robot.name))
+            self.get_clock().now().nanoseconds, result.report.as_dict(), params.as_dict(),
+            stream, self._robot.name))
 
     # -- stream -------------------------------------------------------------------
-    def _produce(self, first: int) -> None:
-        """Pre-build the messages of CHUNK_TICKS ticks from ``first`` (stream thread)."""
-        with self._lock:
-            if first != self._produced:
-                self._ring.clear()
-                self._produced = first
-            window = self._stream.window(first, CHUNK_TICKS)
-            self._produced = first + CHUNK_TICKS
-            self._stream.prune(first)
-        trajectories = self._trajectory_template.build_window(window, CHUNK_TICKS)
-        zmp = self._point_template.build(conversions.zmp_points(window.zmp[:CHUNK_TICKS]))
-        com = self._point_template.build(conversions.ros_points(window.com[:CHUNK_TICKS]))
-        for i in range(CHUNK_TICKS):
-            self._ring.append(_Entry(first + i, bytearray(trajectories[i]), bytearray(zmp[i]),
-                                     bytearray(com[i]), window, i))
+    def _produce(self) -> '_Chunk':
+        """Pre-build the next CHUNK_TICKS ticks: serialized messages, stamps included.
 
-    def _next_entry(self, tick: int) -> _Entry:
-        while self._ring and self._ring[0].tick < tick:
+        Called by the producer thread; by the stream thread only if the ring ran dry.
+        """
+        with self._produce_lock:
+            with self._lock:
+                first = self._produced
+                window = self._stream.window(first, CHUNK_TICKS)
+                self._produced = first + CHUNK_TICKS
+                self._stream.prune(max(min(first, self._tick), 0))
+            ticks = np.arange(first, first + CHUNK_TICKS)
+            stamps = np.array([stamp_ns(self._t0, int(k), self._rate) for k in ticks])
+            blocks = [self._trajectory_template.build_window(window, CHUNK_TICKS),
+                      self._point_template.build(
+                          conversions.zmp_points(window.zmp[:CHUNK_TICKS])),
+                      self._point_template.build(
+                          conversions.ros_points(window.com[:CHUNK_TICKS]))]
+            chunk = _Chunk(first, *[conversions.split(conversions.with_stamps(block, stamps))
+                                    for block in blocks], window)
+            self._ring.append(chunk)
+            return chunk
+
+    def _locate(self, tick: int) -> Tuple['_Chunk', int]:
+        """The chunk holding ``tick`` and the row in it (drops chunks already sent)."""
+        while True:
+            chunk = self._ring[0] if self._ring else self._produce()
+            if tick < chunk.first + CHUNK_TICKS:
+                return chunk, tick - chunk.first
             self._ring.popleft()
-        if not self._ring or self._ring[0].tick != tick:
-            self._produce(tick)
-        return self._ring.popleft()
 
     def _stream_loop(self) -> None:
-        """Publish tick after tick at absolute deadlines; never skip one."""
+        """Publish tick after tick at absolute deadlines; never skip one (stream thread)."""
         try:
             self._set_realtime(int(self._value('realtime_priority')))
-            self._m0 = time.perf_counter() + START_DELAY
-            self._t0 = self.get_clock().now().nanoseconds + int(START_DELAY * 1e9)
             tick = 0
+            publish = (self._pub_trajectory.publish, self._pub_zmp.publish,
+                       self._pub_com.publish)
             while not self._halt.is_set():
                 deadline = self._m0 + tick * self._period
                 remaining = deadline - time.perf_counter()
@@ -488,28 +527,35 @@ class GaitServer(Node):
                 while time.perf_counter() < deadline:
                     pass
                 lateness = time.perf_counter() - deadline
-                entry = self._next_entry(tick)
-                stamp = stamp_ns(self._t0, tick, self._rate)
-                for data in (entry.trajectory, entry.zmp, entry.com):
-                    conversions.set_stamp(data, stamp)
-                self._pub_trajectory.publish(bytes(entry.trajectory))
-                self._pub_zmp.publish(bytes(entry.zmp))
-                self._pub_com.publish(bytes(entry.com))
+                chunk, row = self._locate(tick)
+                publish[0](chunk.trajectories[row])
+                publish[1](chunk.zmp[row])
+                publish[2](chunk.com[row])
+                self._current = (chunk, row)
                 self._tick = tick
                 self._lateness[tick % STATS_WINDOW] = lateness
                 if lateness > self._period:
                     self._late_ticks += 1
                 self._max_lateness = max(self._max_lateness, lateness)
                 tick += 1
-                # Slack work, right after a publish: pre-build, markers.
-                if len(self._ring) < CHUNK_TICKS // 2:
-                    self._produce(self._produced)
-                if tick % self._marker_every == 0:
-                    self._publish_markers(entry, stamp)
         except Exception as err:            # noqa: B902 -- context shut down, etc.
             if not self._halt.is_set() and rclpy.ok():
-                self.get_logger().fatal(f'stream thread stopped: {type(err).__name__}: {err}')
-                raise
+                self._stream_error = f'{type(err).__name__}: {err}'
+                self.get_logger().fatal(f'stream thread stopped: {self._stream_error}')
+
+    def _producer_loop(self) -> None:
+        """Keep LEAD_SECONDS pre-built ahead, sample ahead, publish markers (~30 Hz)."""
+        lead = max(2 * CHUNK_TICKS, int(round(LEAD_SECONDS * self._rate)))
+        try:
+            while not self._halt.wait(1.0 / MARKER_RATE):
+                while self._produced - max(self._tick, 0) < lead:
+                    self._produce()
+                self._publish_markers()
+                self._stream.prefetch(max(self._tick, 0) + 2 * self._rate)
+        except Exception as err:            # noqa: B902 -- context shut down, etc.
+            if not self._halt.is_set() and rclpy.ok():
+                self._stream_error = f'producer: {type(err).__name__}: {err}'
+                self.get_logger().error(f'producer thread stopped: {self._stream_error}')
 
     def _set_realtime(self, priority: int) -> None:
         """Make the calling (stream) thread SCHED_FIFO at ``priority`` if permitted."""
@@ -523,20 +569,22 @@ class GaitServer(Node):
                 f'stream thread keeps normal scheduling (SCHED_FIFO {priority}: {err}); '
                 'expect ms-level jitter on a loaded machine')
 
-    def _publish_markers(self, entry: _Entry, stamp: int) -> None:
-        w, i = entry.window, entry.row
+    def _publish_markers(self) -> None:
+        """~/markers of the setpoint published last."""
+        current = self._current
+        if current is None:
+            return
+        chunk, i = current
+        w = chunk.window
         figure = stick_figure(w.positions[i], w.stance[i], w.stance_tip[i], self._robot)
         rear = float(figure['stance_tip'][0])
         if w.phase[i] == Phase.DOUBLE_SUPPORT:
             support = tuple(sorted((rear, float(figure['swing_tip'][0]))))
         else:
             support = (rear - 0.01, rear + 0.01)
-        self._pub_markers.publish(conversions.marker_array(
-            figure, float(w.zmp[i]), w.com[i], support, self._frame_id, stamp))
-
-    def _prefetch(self) -> None:
-        """Sample a non-periodic gait ahead, outside the stream thread (2 Hz)."""
-        self._stream.prefetch(max(self._tick, 0) + 2 * self._rate)
+        stamp = stamp_ns(self._t0, chunk.first + i, self._rate)
+        markers = self._markers.update(figure, float(w.zmp[i]), w.com[i], support, stamp)
+        self._pub_markers.publish(markers)
 
     def stream_statistics(self) -> Dict[str, object]:
         """Ticks published, late ticks, lateness statistics and the stream's state."""
@@ -551,24 +599,25 @@ class GaitServer(Node):
                 'lateness_p99_s': float(recent[min(int(0.99 * len(recent)),
                                                    len(recent) - 1)]),
                 'control_rate_hz': self._rate, 'horizon': self._horizon,
-                'realtime': self._realtime,
-                'start_stamp_ns': self._t0 if self._t0 is not None else '',
+                'realtime': self._realtime, 'stream_error': self._stream_error,
+                'start_stamp_ns': self._t0,
                 'tick': tick, **state}
 
     def _publish_stats(self) -> None:
         stats = self.stream_statistics()
         self._pub_stats.publish(conversions.diagnostic_array(
             self.get_clock().now().nanoseconds,
-            [('gait_server: stream', 0 if stats['late_ticks'] == 0 else 1,
+            [('gait_server: stream', 2 if stats['stream_error'] else
+              0 if stats['late_ticks'] == 0 else 1,
               f'{stats["ticks_published"]} ticks, {stats["late_ticks"]} late',
               self._robot.name, stats)]))
 
     def destroy_node(self) -> None:
         """Stop the stream thread, then destroy the node."""
         self._halt.set()
-        thread = getattr(self, '_thread', None)
-        if thread is not None and thread is not threading.current_thread():
-            thread.join(timeout=1.0)
+        for thread in getattr(self, '_threads', []):
+            if thread is not threading.current_thread():
+                thread.join(timeout=1.0)
         super().destroy_node()
 
 
