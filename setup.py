@@ -97,6 +97,8 @@ setup(
             'gait_server = biped_gait.ros.gait_server:main',
             'biped_sim = biped_gait.ros.biped_sim:main',
             'recorder = biped_gait.ros.recorder:main',
+            'walk_driver = biped_gait.ros.walk_driver:main',
+            'biped-gait-demo = biped_gait.ros.demo:main',
         ],
     },
 )

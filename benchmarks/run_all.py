@@ -9,8 +9,8 @@ import argparse
 import datetime
 import importlib
 import os
-import platform
 from pathlib import Path
+import platform
 import sys
 import time
 from typing import Dict, List

@@ -33,7 +33,7 @@ The torso pitch has no joint: the setpoint's torso angle is 0 (upright, as
 planned) and the torso error is corrected through the hips' reaction.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import math
 from typing import Optional, Tuple, Union
 
@@ -123,6 +123,22 @@ class Setpoint:
                 raise ValueError(f'{name}: {value.shape=} but 6 joints')
             value.setflags(write=False)
             object.__setattr__(self, name, value)
+
+    @classmethod
+    def make(cls, positions: np.ndarray, velocities: np.ndarray, accelerations: np.ndarray,
+             efforts: Optional[np.ndarray] = None, planned: bool = True) -> 'Setpoint':
+        """Wrap freshly computed (6,) float arrays without copying or checking them (hot path).
+
+        The arrays are made read-only; the caller must not keep writable references.
+        """
+        self = object.__new__(cls)
+        for name, value in (('positions', positions), ('velocities', velocities),
+                            ('accelerations', accelerations), ('efforts', efforts)):
+            if value is not None:
+                value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, 'planned', planned)
+        return self
 
     @classmethod
     def hold(cls, positions: np.ndarray) -> 'Setpoint':
@@ -229,7 +245,6 @@ class TrackingController:
         return setpoint.positions - q, setpoint.velocities - dq
 
 
-@dataclass
 class SetpointTrack:
     """Setpoints at increasing times, interpolated at any time (the streamed trajectory).
 
@@ -241,27 +256,88 @@ class SetpointTrack:
     T = ``hold_time_constant`` [s], no effort (the model's feedforward) and
     ``planned`` False.
 
-    Attributes:
-        times: point times (N,) [s] on the simulator's clock.
+    Points live in preallocated buffers, so that :meth:`update` with a streamed
+    message (the current setpoint plus a few look-ahead points, mostly the same
+    times as before) costs a few slice assignments.
+
+    Args:
+        times: point times (N,) [s] on the simulator's clock, increasing.
         positions, velocities, accelerations: (N, 6) [rad, rad/s, rad/s^2].
         efforts: (N, 6) [N m], or None (the model computes the feedforward).
+        hold_time_constant: T [s] of the hold after the last point.
     """
 
-    times: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
-    velocities: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
-    accelerations: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
-    efforts: Optional[np.ndarray] = None
-    hold_time_constant: float = 0.05
+    def __init__(self, times: Optional[np.ndarray] = None,
+                 positions: Optional[np.ndarray] = None,
+                 velocities: Optional[np.ndarray] = None,
+                 accelerations: Optional[np.ndarray] = None,
+                 efforts: Optional[np.ndarray] = None,
+                 hold_time_constant: float = 0.05) -> None:
+        if not hold_time_constant > 0:
+            raise ValueError(f'{hold_time_constant=} must be > 0 s')
+        self.hold_time_constant = float(hold_time_constant)
+        self._lo = self._hi = 0
+        self._allocate(1024)
+        self._has_effort = efforts is not None
+        if times is not None and len(times):
+            n = len(times)
+            zeros = np.zeros((n, 6))
+            self.update(times, positions, zeros if velocities is None else velocities,
+                        zeros if accelerations is None else accelerations, efforts,
+                        history=0.0)
+
+    def _allocate(self, capacity: int) -> None:
+        old = [getattr(self, name, None) for name in ('_t', '_q', '_v', '_a', '_e')]
+        self._t = np.zeros(capacity)
+        self._q, self._v, self._a, self._e = (np.zeros((capacity, 6)) for _ in range(4))
+        n = self._hi - self._lo
+        if n and old[0] is not None:
+            for new, buf in zip((self._t, self._q, self._v, self._a, self._e), old):
+                new[:n] = buf[self._lo:self._hi]
+        self._lo, self._hi = 0, n
 
     def __len__(self) -> int:
         """Number of points."""
-        return len(self.times)
+        return self._hi - self._lo
+
+    @property
+    def times(self) -> np.ndarray:
+        """Point times [s], shape (N,), a read-only view."""
+        return self._view(self._t)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Joint positions [rad], shape (N, 6)."""
+        return self._view(self._q)
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Joint velocities [rad/s], shape (N, 6)."""
+        return self._view(self._v)
+
+    @property
+    def accelerations(self) -> np.ndarray:
+        """Joint accelerations [rad/s^2], shape (N, 6)."""
+        return self._view(self._a)
+
+    @property
+    def efforts(self) -> Optional[np.ndarray]:
+        """Feedforward torques [N m], shape (N, 6), or None."""
+        return self._view(self._e) if self._has_effort else None
+
+    def _view(self, buffer: np.ndarray) -> np.ndarray:
+        view = buffer[self._lo:self._hi]
+        view.setflags(write=False)
+        return view
 
     @property
     def end_time(self) -> float:
         """Time of the last point [s] (-inf when empty)."""
-        return float(self.times[-1]) if len(self.times) else -np.inf
+        return float(self._t[self._hi - 1]) if self._hi > self._lo else -np.inf
+
+    def shift(self, dt: float) -> None:
+        """Move every point by ``dt`` [s] (a change of the time base)."""
+        self._t[self._lo:self._hi] += dt
 
     def update(self, times: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
                accelerations: np.ndarray, efforts: Optional[np.ndarray],
@@ -272,22 +348,30 @@ class SetpointTrack:
             ValueError: times not strictly increasing or shapes inconsistent.
         """
         times = np.asarray(times, dtype=float)
-        n = len(times)
-        arrays = [np.asarray(a, dtype=float).reshape(n, 6)
-                  for a in (positions, velocities, accelerations)]
-        eff = None if efforts is None else np.asarray(efforts, dtype=float).reshape(n, 6)
-        if n == 0:
+        m = len(times)
+        if m == 0:
             return
-        if n > 1 and np.any(np.diff(times) <= 0):
+        if m > 1 and np.any(np.diff(times) <= 0):
             raise ValueError('setpoint times must increase strictly')
-        keep = (self.times < times[0]) & (self.times >= times[0] - history)
-        if (self.efforts is None) != (eff is None):
-            keep[:] = False
-        self.times = np.concatenate([self.times[keep], times])
-        self.positions = np.concatenate([self.positions[keep], arrays[0]])
-        self.velocities = np.concatenate([self.velocities[keep], arrays[1]])
-        self.accelerations = np.concatenate([self.accelerations[keep], arrays[2]])
-        self.efforts = None if eff is None else np.concatenate([self.efforts[keep], eff])
+        if (efforts is not None) != self._has_effort:
+            self._lo = self._hi                      # effort channel changed: start afresh
+            self._has_effort = efforts is not None
+        lo, hi = self._lo, self._hi
+        k = lo + int(np.searchsorted(self._t[lo:hi], times[0], side='left'))
+        lo += int(np.searchsorted(self._t[lo:k], times[0] - history, side='left'))
+        self._lo = lo
+        if k + m > len(self._t):
+            self._hi = k
+            self._allocate(max(len(self._t), 2 * (k - lo + m)))
+            k = self._hi
+        end = k + m
+        self._t[k:end] = times
+        self._q[k:end] = positions
+        self._v[k:end] = velocities
+        self._a[k:end] = accelerations
+        if efforts is not None:
+            self._e[k:end] = efforts
+        self._hi = end
 
     def __call__(self, t: float) -> Setpoint:
         """The setpoint at time ``t`` [s].
@@ -295,36 +379,41 @@ class SetpointTrack:
         Raises:
             ValueError: the track is empty.
         """
-        n = len(self.times)
-        if n == 0:
+        lo, hi = self._lo, self._hi
+        if hi == lo:
             raise ValueError('no setpoints')
-        i = int(np.searchsorted(self.times, t, side='right')) - 1
-        if i < 0:
-            return Setpoint(self.positions[0], self.velocities[0], self.accelerations[0],
-                            None if self.efforts is None else self.efforts[0])
-        if i >= n - 1:
+        i = lo + int(self._t[lo:hi].searchsorted(t, side='right')) - 1
+        if i < lo:
+            return Setpoint.make(self._q[lo].copy(), self._v[lo].copy(), self._a[lo].copy(),
+                                 self._e[lo].copy() if self._has_effort else None)
+        if i >= hi - 1:
             return self.hold(t)
-        t0, t1 = self.times[i], self.times[i + 1]
-        h = t1 - t0
+        t0 = self._t[i]
+        h = self._t[i + 1] - t0
         s = (t - t0) / h
-        s2, s3 = s * s, s * s * s
-        p0, p1 = self.positions[i], self.positions[i + 1]
-        m0, m1 = self.velocities[i] * h, self.velocities[i + 1] * h
-        pos = ((2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * m0
-               + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * m1)
-        vel = ((6 * s2 - 6 * s) * p0 + (3 * s2 - 4 * s + 1) * m0
-               + (-6 * s2 + 6 * s) * p1 + (3 * s2 - 2 * s) * m1) / h
-        acc = (1 - s) * self.accelerations[i] + s * self.accelerations[i + 1]
-        eff = None if self.efforts is None else (1 - s) * self.efforts[i] + s * self.efforts[i + 1]
-        return Setpoint(pos, vel, acc, eff)
+        s2 = s * s
+        s3 = s2 * s
+        q, v = self._q[i:i + 2], self._v[i:i + 2] * h
+        pos = ((2 * s3 - 3 * s2 + 1) * q[0] + (s3 - 2 * s2 + s) * v[0]
+               + (3 * s2 - 2 * s3) * q[1] + (s3 - s2) * v[1])
+        vel = ((6 * s2 - 6 * s) * (q[0] - q[1]) + (3 * s2 - 4 * s + 1) * v[0]
+               + (3 * s2 - 2 * s) * v[1]) / h
+        a = self._a[i:i + 2]
+        acc = a[0] + s * (a[1] - a[0])
+        eff = None
+        if self._has_effort:
+            e = self._e[i:i + 2]
+            eff = e[0] + s * (e[1] - e[0])
+        return Setpoint.make(pos, vel, acc, eff)
 
     def hold(self, t: float) -> Setpoint:
         """The damped hold after the last point, at time ``t`` [s] (class docstring)."""
         tc = self.hold_time_constant
-        decay = math.exp(-max(t - self.times[-1], 0.0) / tc)
-        v = self.velocities[-1]
-        return Setpoint(self.positions[-1] + v * tc * (1.0 - decay), v * decay,
-                        -v * decay / tc, None, planned=False)
+        last = self._hi - 1
+        decay = math.exp(-max(t - self._t[last], 0.0) / tc)
+        v = self._v[last]
+        return Setpoint.make(self._q[last] + v * tc * (1.0 - decay), v * decay,
+                             -v * decay / tc, None, planned=False)
 
     @classmethod
     def from_gait(cls, gait, duration: float, rate: float = 500.0,
@@ -380,7 +469,6 @@ class BlendedSetpoints:
         dw = 30 * s * s * (1 - s) ** 2 / self.duration
         ddw = 60 * s * (1 - s) * (1 - 2 * s) / self.duration ** 2
         dp, dv = b.positions - a.positions, b.velocities - a.velocities
-        return Setpoint(a.positions + w * dp,
-                        a.velocities + w * dv + dw * dp,
-                        a.accelerations + w * (b.accelerations - a.accelerations)
-                        + 2 * dw * dv + ddw * dp, None, planned=False)
+        return Setpoint.make(a.positions + w * dp, a.velocities + w * dv + dw * dp,
+                             a.accelerations + w * (b.accelerations - a.accelerations)
+                             + 2 * dw * dv + ddw * dp, None, planned=False)

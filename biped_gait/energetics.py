@@ -36,7 +36,9 @@ def energetics(t: np.ndarray, tau: np.ndarray, qdot: np.ndarray, names: Sequence
         tau: joint torques [N m], (N, J).
         qdot: joint velocities [rad/s], (N, J).
         names: the J joint names.
-        mass: total mass M [kg]. gravity: g [m/s^2]. distance: d [m] travelled over t.
+        mass: total mass M [kg].
+        gravity: g [m/s^2].
+        distance: d [m] travelled over t.
     """
     power = np.abs(tau * qdot)
     work = float(np.sum(np.trapezoid(power, t, axis=0)))

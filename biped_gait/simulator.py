@@ -35,12 +35,14 @@ Events (:class:`EventKind`), checked at every integrator step:
 * **liftoff** of the rear (stance) tip in double support when the plan's double
   support has ended - the planned rear-tip height relative to the front tip
   (forward kinematics of the setpoint) exceeds ``plan_contact_height``, so no
-  phase channel is needed - provided the released tip does not accelerate into
-  the ground, or as soon as its normal force reaches zero; then the legs are
-  exchanged (theta <- theta[[4, 3, 2, 1, 0]], the stance origin moves to the old
-  front tip). The front tip lifts off only when its normal force reaches zero.
-* **slip**: |F_x / F_y| > mu at a tip in contact (reported once per episode; the
-  contact stays pinned, sliding is not modelled).
+  phase channel is needed - or as soon as its normal force reaches zero; then the
+  legs are exchanged (theta <- theta[[4, 3, 2, 1, 0]], the stance origin moves to
+  the old front tip). The front tip lifts off only when its normal force reaches
+  zero. Either release waits while the released tip would accelerate into the
+  ground (possible with a large tangential force): the contact stays pinned.
+* **slip**: |F_x / F_y| > mu at a tip in contact carrying at least
+  ``slip_min_load`` of the weight (reported once per episode; the contact stays
+  pinned, sliding is not modelled).
 * **fall**: hip below ``fall_hip_height``, |theta_3| > ``fall_torso_tilt``, the
   stance tip's normal force <= 0 in single support (flight is not modelled), or a
   scrape (above). After a fall the simulator stops integrating: the posture is
@@ -60,7 +62,7 @@ from scipy.linalg.lapack import dposv as _dposv
 from biped_gait.controller import ANGLES, ControllerGains, Setpoint, TrackingController
 from biped_gait.dynamics import Dynamics
 from biped_gait.exceptions import SimulationError
-from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions,
+from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions, SELECTION,
                                stance_ankle_index, SupportLeg, swing_ankle_index)
 from biped_gait.robot import RobotModel
 
@@ -133,6 +135,9 @@ class SimulatorConfig:
         feedforward_midpoint: take the held feedforward effort at the middle of
             each hold interval (second-order accurate sample-and-hold) instead of
             at its start.
+        slip_min_load: the slip check applies to tips carrying at least this
+            fraction of the robot's weight [-]: a tip unloading at liftoff (or
+            loading at touchdown) has a meaningless |F_x/F_y| as F_y -> 0.
     """
 
     integrator_step: float = 5e-4
@@ -143,13 +148,15 @@ class SimulatorConfig:
     contact_tolerance: float = 1e-4
     plan_contact_height: float = 1e-7
     feedforward_midpoint: bool = True
+    slip_min_load: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ('integrator_step', 'friction_coefficient', 'fall_torso_tilt',
                      'scrape_clearance'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be > 0, got {getattr(self, name)}')
-        for name in ('contact_tolerance', 'plan_contact_height', 'fall_hip_height'):
+        for name in ('contact_tolerance', 'plan_contact_height', 'fall_hip_height',
+                     'slip_min_load'):
             if not getattr(self, name) >= 0:
                 raise ValueError(f'{name} must be >= 0, got {getattr(self, name)}')
 
@@ -230,6 +237,7 @@ class HybridSimulator:
         self._gw = robot.gravity * self._w
         self._k = robot.tip_coefficients()
         self._mg = robot.total_mass * robot.gravity
+        self._l01 = np.array(robot.length[:2])
         self._b = {(leg, mode): actuation_matrix(leg, mode == ContactMode.DOUBLE)
                    for leg in SupportLeg for mode in ContactMode}
         self.steps = 0
@@ -416,11 +424,16 @@ class HybridSimulator:
                                              self.mode == ContactMode.DOUBLE, setpoint, mid)
         self.torque = np.asarray(torque, dtype=float)
         end = self.time + duration
+        stalled = 0
         while end - self.time > 1e-12 and not self.fallen:
             h = min(self.config.integrator_step, end - self.time)
             if end - self.time - h < 1e-9:
                 h = end - self.time
+            before = self.time
             self._substep(h, setpoints, events)
+            stalled = stalled + 1 if self.time <= before else 0
+            if stalled > 8:
+                raise SimulationError(self.time, 'contact events repeat without progress')
         if self.fallen:
             self.time = end
         return events
@@ -531,7 +544,7 @@ class HybridSimulator:
                 return True
             return False
         self._check_slip(swing_side, front, events)
-        if front[1] <= 0.0:
+        if front[1] <= 0.0 and self._would_rise(self.theta, self.dtheta, self.stance):
             self.mode = ContactMode.SINGLE
             events.append(SimEvent(EventKind.LIFTOFF, self.time,
                                    f'{swing_side} front tip lifted off (normal force '
@@ -539,14 +552,15 @@ class HybridSimulator:
                                    {'normal_force': float(front[1]), 'plan': 0.0}))
             return True
         reason = None
+        setpoint = setpoints(self.time)
         if rear[1] <= 0.0:
             reason = 'normal force'
-        else:
-            setpoint = setpoints(self.time)
-            planned = -self.planned_swing_height(setpoint)
-            if (setpoint.planned and planned > self.config.plan_contact_height
-                    and self._rear_would_rise()):
-                reason = 'plan'
+        elif (setpoint.planned and -self.planned_swing_height(setpoint)
+              > self.config.plan_contact_height):
+            reason = 'plan'
+        if reason is not None and not self._would_rise(
+                self.theta[EXCHANGE], self.dtheta[EXCHANGE], self.stance.other):
+            reason = None
         if reason is None:
             return False
         self._exchange()
@@ -557,10 +571,16 @@ class HybridSimulator:
                                 'plan': float(reason == 'plan')}))
         return True
 
-    def _rear_would_rise(self) -> bool:
-        """Whether the rear tip, released, accelerates upwards (else it stays pressed)."""
-        theta, dtheta = self.theta[EXCHANGE], self.dtheta[EXCHANGE]
-        tgen = self._b[self.stance.other, ContactMode.SINGLE] @ self.torque
+    def _would_rise(self, theta: np.ndarray, dtheta: np.ndarray, stance: SupportLeg) -> bool:
+        """Whether a released swing tip does not accelerate into the ground.
+
+        The state is (theta, theta', stance), the torques the held ones. With
+        friction, a tip whose normal force is negative can still be pushed down when
+        released (the tangential force matters): releasing it would be undone at once
+        by a touchdown at the same instant, so such a contact stays pinned until the
+        tip would really rise.
+        """
+        tgen = self._b[stance, ContactMode.SINGLE] @ self.torque
         acc, _ = self._accel(theta, dtheta, tgen, False)
         c, s = np.cos(theta), np.sin(theta)
         return float(-self._k @ (s * acc + c * dtheta * dtheta)) >= 0.0
@@ -575,19 +595,23 @@ class HybridSimulator:
         self._slipping[_side(self.stance.other)] = False
 
     def _check_slip(self, side: str, force: np.ndarray, events: List[SimEvent]) -> None:
-        ratio = abs(force[0]) / force[1] if force[1] > 0 else np.inf
+        if force[1] < self.config.slip_min_load * self._mg:
+            self._slipping[side] = False
+            return
+        ratio = abs(force[0]) / force[1]
         slipping = ratio > self.config.friction_coefficient
-        if slipping and not self._slipping[side] and force[1] > 0:
+        if slipping and not self._slipping[side]:
             events.append(SimEvent(EventKind.SLIP, self.time,
                                    f'{side} tip would slip: |Fx/Fy| = {ratio:.3f} > mu = '
-                                   f'{self.config.friction_coefficient}', side,
+                                   f'{self.config.friction_coefficient} (Fy = {force[1]:.1f} N)',
+                                   side,
                                    {'friction_ratio': float(ratio),
                                     'normal_force': float(force[1])}))
         self._slipping[side] = slipping
 
     def _check_fall(self, events: List[SimEvent]) -> bool:
         c = self.config
-        hip_y = float(self.robot.length[:2] @ np.cos(self.theta[:2]))
+        hip_y = float(self._l01 @ np.cos(self.theta[:2]))
         if hip_y < c.fall_hip_height:
             self._fall(events, f'hip at {hip_y:.3f} m < {c.fall_hip_height} m',
                        {'hip_height': hip_y})
@@ -613,6 +637,11 @@ class HybridSimulator:
         acc, lam = self._accel(self.theta, self.dtheta, tgen, double)
         rear = self._stance_force(self.theta, self.dtheta, acc, lam)
         return rear, (np.zeros(2) if lam is None else lam)
+
+    def joint_state(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Joint positions [rad], velocities [rad/s] and applied torques [N m], (6,) each."""
+        sel = SELECTION[self.stance]
+        return sel @ self.theta, sel @ self.dtheta, self.torque.copy()
 
     def snapshot(self) -> SimState:
         """The current state, forces and centre of pressure (world frame)."""

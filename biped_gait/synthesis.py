@@ -14,13 +14,13 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 
 from biped_gait.dynamics import Dynamics
+from biped_gait.energetics import energetics
 from biped_gait.exceptions import InfeasibleGaitError
 from biped_gait.gait import evaluate_step, Gait
 from biped_gait.hip import solve_hip
 from biped_gait.hip_velocity import optimise_hip_velocities
-from biped_gait.energetics import energetics
-from biped_gait.open_parameters import choose_open_parameters, OPEN
 from biped_gait.joints import JOINT_NAMES, joint_positions, Phase, SupportLeg
+from biped_gait.open_parameters import choose_open_parameters, OPEN
 from biped_gait.parameters import GaitParameters
 from biped_gait.robot import load_robot, RobotModel
 from biped_gait.swing import solve_swing

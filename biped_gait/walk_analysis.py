@@ -91,8 +91,8 @@ def read_walk(bag: Union[str, Path]) -> WalkRecord:
                   else list(range(6)))
 
     def arr(rows, width=None):
-        return np.array(rows, dtype=float).reshape(-1, width) if width else np.array(rows,
-                                                                                       float)
+        values = np.array(rows, dtype=float)
+        return values.reshape(-1, width) if width else values
     events = [{kv.key: kv.value for kv in s.values} | {'name': s.name, 'message': s.message}
               for m in series['events'] for s in m.status]
     recorder = metadata.get('recorder_stats', {})
@@ -171,12 +171,14 @@ def summarize(record: WalkRecord, robot: RobotModel, mu: float) -> Dict[str, obj
     rms = np.sqrt(np.mean(record.tracking_q ** 2, axis=0)) if len(record.tracking_q) else []
     contact_l, contact_r = record.grf_left[:, 1] > 1.0, record.grf_right[:, 1] > 1.0
     with np.errstate(divide='ignore', invalid='ignore'):
-        ratio = np.concatenate([np.abs(record.grf_left[contact_l, 0] / record.grf_left[contact_l, 1]),
-                                np.abs(record.grf_right[contact_r, 0]
-                                       / record.grf_right[contact_r, 1])])
+        ratio = np.concatenate([
+            np.abs(record.grf_left[contact_l, 0] / record.grf_left[contact_l, 1]),
+            np.abs(record.grf_right[contact_r, 0] / record.grf_right[contact_r, 1])])
     margin = double_support_zmp_margin(record, robot)
-    speed = (float((record.base[-1, 0] - record.base[0, 0]) / (record.base_t[-1] - record.base_t[0]))
-             if len(record.base_t) > 1 else float('nan'))
+    speed = float('nan')
+    if len(record.base_t) > 1:
+        speed = float((record.base[-1, 0] - record.base[0, 0])
+                      / (record.base_t[-1] - record.base_t[0]))
     peak = np.nanmax(np.abs(record.sim_effort), axis=0) if len(record.sim_effort) else []
     return {
         'steps': len(touchdowns), 'falls': len(falls),

@@ -15,7 +15,7 @@ def _power(gait, t):
 
 
 def test_motor_work_equals_energy_change_in_single_support(gait):
-    """int sum_j tau_j q_j' dt = change of kinetic + potential energy (fixed stance tip)."""
+    """Motor work int sum_j tau_j q_j' dt = change of kinetic + potential energy (SS)."""
     t = np.linspace(0.05, 0.55, 4001)
     ev, power = _power(gait, t)
     m = ev['motion']

@@ -15,8 +15,8 @@ stream, RK4 at 2 kHz):
 import numpy as np
 import pytest
 
-from biped_gait.controller import (ControllerGains, Setpoint, SetpointTrack,
-                                   TrackingController)
+from biped_gait.controller import (BlendedSetpoints, ControllerGains, Setpoint,
+                                   SetpointTrack, TrackingController)
 from biped_gait.dynamics import Dynamics
 from biped_gait.joints import actuation_matrix, SupportLeg
 from biped_gait.kinematics import swing_tip_jacobian
@@ -267,3 +267,29 @@ def test_snapshot_is_read_only(gait, track):
     with pytest.raises(ValueError):
         state.theta[0] = 1.0
     assert state.left_force[1] > 0 and state.right_force[1] == 0
+
+
+def test_a_stream_that_stops_is_held_with_damping(gait, track):
+    """Past the last point the setpoint comes to rest: mid-swing, the biped stands still."""
+    stop = int(round(2.3 * RATE))                          # right stance, mid single support
+    cut = SetpointTrack(track.times[:stop], track.positions[:stop], track.velocities[:stop],
+                        track.accelerations[:stop], track.efforts[:stop])
+    assert not cut(3.0).planned and cut(3.0).efforts is None
+    sim = HybridSimulator(gait.robot)
+    sim.reset_from_setpoint(track(0.0))
+    events, _, _, _ = _walk(sim, cut, 3.5)
+    assert not sim.fallen, [e.message for e in events if e.kind == EventKind.FALL]
+    assert np.max(np.abs(sim.dtheta)) < 0.05
+    np.testing.assert_allclose(sim.snapshot().positions, cut(3.5).positions, atol=0.02)
+
+
+def test_blend_is_continuous(track):
+    """A blend starts on the first source, ends on the second, and is not a planned setpoint."""
+    hold = Setpoint.hold(np.array(track.positions[100]))
+    blend = BlendedSetpoints(lambda t: hold, track, 1.0, 0.5)
+    np.testing.assert_allclose(blend(1.0).positions, hold.positions)
+    np.testing.assert_allclose(blend(1.0 + 1e-9).velocities, 0.0, atol=1e-6)
+    np.testing.assert_allclose(blend(1.5).positions, track(1.5).positions)
+    assert not blend(1.2).planned and blend(1.6).planned
+    before, after = blend(1.25 - 1e-6), blend(1.25 + 1e-6)
+    np.testing.assert_allclose(before.positions, after.positions, atol=1e-4)

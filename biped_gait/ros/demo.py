@@ -58,6 +58,17 @@ class Supervisor:
                         f'{self.logs / (name + ".log")}')
         return None
 
+    def memory_mb(self, name: str, field: str = 'VmHWM') -> Optional[float]:
+        """Peak (VmHWM) or current (VmRSS) resident memory of a running node [MB]."""
+        proc = self.procs.get(name)
+        try:
+            for line in Path(f'/proc/{proc.pid}/status').read_text().splitlines():
+                if line.startswith(field + ':'):
+                    return int(line.split()[1]) / 1024.0
+        except (AttributeError, OSError, ValueError):
+            pass
+        return None
+
     def stop(self, name: str, timeout: float = 20.0) -> Optional[int]:
         """SIGINT, then wait; SIGKILL after ``timeout``. Return the exit code."""
         proc = self.procs.get(name)
@@ -162,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
             if kind == 'touchdown':
                 jumps = [abs(float(v)) for k, v in event.items()
                          if k.startswith('velocity_jump.')]
-                print(f'[demo] step {driver.outcome.steps:3d}/{args.steps}  t={float(event.get("time", 0)):7.3f} s'
+                t = float(event.get('time', 0))
+                print(f'[demo] step {driver.outcome.steps:3d}/{args.steps}  t={t:7.3f} s'
                       f'  impact jump {max(jumps, default=0.0):.2e} rad/s', flush=True)
             elif kind not in ('liftoff',):
                 print(f'[demo] {kind}: {event.get("message", "")}', flush=True)
@@ -177,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         driver.destroy_node()
         rclpy.try_shutdown()
+        peak_rss = {name: procs.memory_mb(name) for name in NODES}
         codes = {name: procs.stop(name) for name in ('biped_sim', 'gait_server')}
         procs.kill_all()
     for name, code in codes.items():
@@ -184,6 +197,7 @@ def run(args: argparse.Namespace) -> int:
             failures.append(f'{name} exited with code {code}; see {procs.logs / name}.log')
     summary = _analyse(run_dir, bag_dir, planned, params, args, failures)
     summary['wall_time_s'] = round(time.monotonic() - wall, 2)
+    summary['peak_rss_mb'] = peak_rss
     summary['failures'] = failures
     (run_dir / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
     if 'steps' in summary:

@@ -1,0 +1,79 @@
+"""Soak run (``make soak``, not part of the tests): walk at 1 kHz with recording.
+
+Runs gait_server and biped_sim (recording) for ``--minutes`` (default 10) at
+``--rate`` (default 1000 Hz), then reports: messages dropped by the recorder
+(target 0), missed setpoint ticks in the recorded stream (gaps in the
+``/joint_trajectory`` stamps; target 0), falls, and the resident-memory growth
+of each process between the end of the warm-up and the end (target < 5 MB).
+"""
+
+import argparse
+import os
+from pathlib import Path
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+
+def main(argv=None) -> int:
+    """Run the soak; exit 1 if a target is missed."""
+    from biped_gait.ros.demo import _environment, Supervisor
+    from biped_gait.walk_analysis import find_mcap
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--minutes', type=float, default=10.0)
+    parser.add_argument('--rate', type=int, default=1000)
+    parser.add_argument('--warmup', type=float, default=30.0, help='[s] before the RSS baseline')
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = Path(tmp)
+        env = _environment(None)
+        procs = Supervisor(run_dir, env)
+        procs.start('gait_server', ['-p', f'control_rate:={args.rate}'])
+        procs.start('biped_sim', ['-p', f'control_rate:={args.rate}',
+                                  '-p', f'bag_dir:={run_dir / "bag"}'])
+        print(f'[soak] {args.minutes:g} min at {args.rate} Hz, ROS_DOMAIN_ID='
+              f'{env["ROS_DOMAIN_ID"]}', flush=True)
+        time.sleep(args.warmup)
+        base = {n: procs.memory_mb(n, 'VmRSS') for n in procs.procs}
+        end = time.monotonic() + 60 * args.minutes
+        while time.monotonic() < end:
+            died = procs.died()
+            if died:
+                print(f'[soak] {died}', file=sys.stderr)
+                break
+            time.sleep(5)
+        final = {n: procs.memory_mb(n, 'VmRSS') for n in procs.procs}
+        codes = {n: procs.stop(n, 60) for n in ('biped_sim', 'gait_server')}
+        procs.kill_all()
+        from mcap.reader import make_reader
+        from mcap_ros2.decoder import DecoderFactory
+        stamps, falls, dropped = [], 0, None
+        with open(find_mcap(run_dir / 'bag'), 'rb') as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _, ch, _, msg in reader.iter_decoded_messages(
+                    topics=['/joint_trajectory', '/biped_sim/events']):
+                if ch.topic == '/joint_trajectory':
+                    stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+                else:
+                    falls += sum(1 for s in msg.status if s.name.endswith('fall'))
+            meta = {m.name: m.metadata for m in reader.iter_metadata()}
+            dropped = int(meta.get('recorder_stats', {}).get('dropped', -1))
+        period = round(1e9 / args.rate)
+        gaps = np.diff(np.array(stamps, dtype=np.int64)) if len(stamps) > 1 else np.array([])
+        missed = int(np.sum(np.maximum(np.round(gaps / period) - 1, 0)))
+    growth = {n: (final[n] - base[n]) if final[n] and base[n] else None for n in base}
+    print(f'[soak] setpoints recorded {len(stamps)}, missed ticks {missed}, dropped {dropped}, '
+          f'falls {falls}, exit codes {codes}')
+    for name, g in growth.items():
+        print(f'[soak] RSS {name}: {base[name]:.1f} -> {final[name]:.1f} MB (growth {g:+.2f} MB)')
+    ok = (missed == 0 and dropped == 0 and falls == 0
+          and all(g is not None and g < 5.0 for g in growth.values()))
+    print('[soak] PASS' if ok else '[soak] FAIL')
+    return 0 if ok else 1
+
+
+if __name__ == '__main__':
+    sys.path.insert(0, os.getcwd())
+    sys.exit(main())
