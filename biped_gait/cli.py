@@ -80,6 +80,29 @@ def _cmd_figures(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_stability(args: argparse.Namespace) -> int:
+    from biped_gait.controller import ControllerGains
+    from biped_gait.stability import analyse
+    result = synthesize(_parameters(args), load_robot(args.robot))
+    r = analyse(result.gait, ControllerGains(kp=args.kp, kd=args.kd))
+    out = {'stable': bool(r.stable), 'spectral_radius': r.spectral_radius,
+           'eigenvalue_moduli': [float(abs(v)) for v in r.eigenvalues],
+           'eigenvalues': [[float(v.real), float(v.imag)] for v in r.eigenvalues],
+           'fixed_point_residual': r.residual, 'plan_deviation': r.plan_deviation,
+           'kp': args.kp, 'kd': args.kd}
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f'Poincare return map (section {0.02:g} s after each step start), '
+              f'kp={args.kp:g}, kd={args.kd:g}:')
+        print(f'  orbit {"STABLE" if r.stable else "UNSTABLE"}: spectral radius '
+              f'{r.spectral_radius:.4g}')
+        print('  |eigenvalues|: ' + ', '.join(f'{abs(v):.3g}' for v in r.eigenvalues))
+        print(f'  fixed point residual {r.residual:.2g}, deviation from the plan '
+              f'{r.plan_deviation:.3g} (rad, rad/s)')
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``biped-gait``."""
     parser = argparse.ArgumentParser(prog='biped-gait', description=__doc__.splitlines()[0])
@@ -100,6 +123,13 @@ def build_parser() -> argparse.ArgumentParser:
     common(p_fig)
     p_fig.add_argument('--out', default='figures', help='output directory')
     p_fig.set_defaults(func=_cmd_figures)
+    p_stab = sub.add_parser('stability', help='Poincare return map of the simulated '
+                            'closed loop: fixed point and eigenvalues (|lambda| < 1: stable)')
+    common(p_stab)
+    p_stab.add_argument('--kp', type=float, default=2500.0, help='PD gain [1/s^2]')
+    p_stab.add_argument('--kd', type=float, default=100.0, help='PD gain [1/s]')
+    p_stab.add_argument('--json', action='store_true', help='print one JSON object')
+    p_stab.set_defaults(func=_cmd_stability)
     from biped_gait.sweep import add_sweep_parser      # here: sweep imports this module
     add_sweep_parser(sub)
     return parser
@@ -117,7 +147,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     except BipedGaitError as err:
         print(f'biped-gait: {type(err).__name__}: {err}', file=sys.stderr)
         return 2
-    except (OSError, ValueError) as err:
+    except (OSError, ValueError, RuntimeError) as err:
         print(f'biped-gait: error: {err}', file=sys.stderr)
         return 1
 

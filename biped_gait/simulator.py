@@ -48,7 +48,9 @@ Events (:class:`EventKind`), checked at every integrator step:
   scrape (above). After a fall the simulator stops integrating: the posture is
   frozen (rates and torques zero) and time still advances.
 
-Joint limits are not modelled (the URDF's are generous bounds).
+Contact changes that repeat without time advancing (more than 8 in a row) raise
+:class:`~biped_gait.exceptions.SimulationError` rather than loop. Joint limits are
+not modelled (the URDF's are generous bounds).
 """
 
 from dataclasses import dataclass, field

@@ -175,10 +175,10 @@ def summarize(record: WalkRecord, robot: RobotModel, mu: float) -> Dict[str, obj
             np.abs(record.grf_left[contact_l, 0] / record.grf_left[contact_l, 1]),
             np.abs(record.grf_right[contact_r, 0] / record.grf_right[contact_r, 1])])
     margin = double_support_zmp_margin(record, robot)
-    speed = float('nan')
-    if len(record.base_t) > 1:
-        speed = float((record.base[-1, 0] - record.base[0, 0])
-                      / (record.base_t[-1] - record.base_t[0]))
+    speed = float('nan')          # hip advance between the first and the last touchdown
+    if len(sim_td) > 1 and len(record.base_t) > 1:
+        x = np.interp(sim_td[[0, -1]], record.base_t, record.base[:, 0])
+        speed = float((x[1] - x[0]) / (sim_td[-1] - sim_td[0]))
     peak = np.nanmax(np.abs(record.sim_effort), axis=0) if len(record.sim_effort) else []
     return {
         'steps': len(touchdowns), 'falls': len(falls),

@@ -114,7 +114,7 @@ from biped_gait.urdf import HIP_HALF_WIDTH
 #: Largest lag [s] behind the wall clock that is caught up (ticks back to back); beyond
 #: it the time base shifts (a jump of the setpoints). The track keeps this much history.
 MAX_LAG = 1.0
-#: GIL switch interval [s] (``main``): the sim thread gets the GIL soon after its sleep.
+#: GIL switch interval [s] (``main``): the publishing thread gets the GIL within 1 ms.
 SWITCH_INTERVAL = 1e-3
 #: Diagnostic level of each event kind.
 LEVELS = {EventKind.TOUCHDOWN: DiagnosticStatus.OK, EventKind.LIFTOFF: DiagnosticStatus.OK,

@@ -123,6 +123,9 @@ def print_table(summary: Dict[str, object]) -> None:
         ('touchdown timing error mean / max [ms]',
          f"{summary['touchdown_timing_error_mean_ms']:.3f} / "
          f"{summary['touchdown_timing_error_max_ms']:.3f}"),
+        ('orbit spectral radius (Poincare map)',
+         summary.get('orbital_stability', {}).get('spectral_radius', '?')),
+        ('mechanical cost of transport (plan)', summary['plan']['cost_of_transport']),
         ('messages recorded', summary['messages_recorded']),
         ('messages dropped', summary['recorder'].get('dropped', '?')),
         ('wall time [s]', summary['wall_time_s']),
@@ -226,6 +229,13 @@ def _analyse(run_dir: Path, bag_dir: Path, planned, params, args,
                                             'cost_of_transport')}
     write_walk_figures(record, planned.gait.robot, params.friction_coefficient,
                        run_dir / 'figures')
+    from biped_gait.stability import analyse
+    try:
+        orbit = analyse(planned.gait)
+        summary['orbital_stability'] = {'stable': bool(orbit.stable),
+                                        'spectral_radius': orbit.spectral_radius}
+    except RuntimeError as err:
+        summary['orbital_stability'] = {'stable': False, 'error': str(err)}
     if summary['steps'] < args.steps:
         failures.append(f"walked {summary['steps']} of {args.steps} steps")
     if summary['falls']:

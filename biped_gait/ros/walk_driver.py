@@ -20,6 +20,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from biped_gait.parameters import read_parameter_file
@@ -62,6 +63,8 @@ class WalkDriver(Node):
         self.outcome = WalkOutcome()
         self.create_subscription(DiagnosticArray, f'{sim}/events', self._on_events,
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.joint_states = 0
+        self.create_subscription(JointState, '/joint_states', self._on_joint_states, 10)
         self._executor = SingleThreadedExecutor()
         self._executor.add_node(self)
         self.on_event: Callable[[Dict[str, str]], None] = lambda event: None
@@ -76,6 +79,23 @@ class WalkDriver(Node):
             elif event.get('kind') == 'fall' and self.outcome.failure is None:
                 self.outcome.failure = f'the biped fell: {status.message}'
             self.on_event(event)
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        self.joint_states += 1
+
+    def wait_for_simulator(self, timeout: float, settle: float = 1.0) -> None:
+        """Wait until the simulator publishes /joint_states, then ``settle`` [s] more.
+
+        The simulator starts from the setpoint it receives first: walking only after
+        it runs keeps its world frame the plan's and lets its recorder subscribe to
+        every topic before the first step.
+        """
+        end = time.monotonic() + timeout
+        while self.joint_states == 0:
+            if time.monotonic() > end:
+                raise TimeoutError(f'no /joint_states from the simulator after {timeout:g} s')
+            self.spin_for(0.05)
+        self.spin_for(settle)
 
     def spin_for(self, seconds: float) -> None:
         """Process callbacks for ``seconds``."""
@@ -115,6 +135,7 @@ class WalkDriver(Node):
 
         ``alive`` returns a failure message when a supervised process died.
         """
+        self.wait_for_simulator(min(timeout, 60.0))
         self.synthesize(values)
         self.trigger('start')
         end = time.monotonic() + timeout
