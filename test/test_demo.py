@@ -6,7 +6,6 @@ is shared by the tests of this module.
 
 import json
 import os
-from pathlib import Path
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -63,7 +62,7 @@ def _urdf_links(text):
 
 
 def test_robot_is_renderable_from_the_bag_mcap_reader(run_dir):
-    """mcap + ROS 2 decoder: /robot_description present, /tf covers every URDF link."""
+    """The mcap reader (ROS 2 decoder) finds /robot_description; /tf covers every link."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     mcap = next((run_dir / 'bag').glob('*.mcap'))
@@ -87,7 +86,7 @@ def test_robot_is_renderable_from_the_bag_mcap_reader(run_dir):
 
 
 def test_every_message_decodes_with_rosbags(run_dir):
-    """rosbags reads the rosbag2 directory and decodes every message from its schemas."""
+    """The rosbags reader opens the bag directory and decodes every message from its schemas."""
     from rosbags.highlevel import AnyReader
     with AnyReader([run_dir / 'bag']) as reader:
         counts = {}
@@ -100,7 +99,7 @@ def test_every_message_decodes_with_rosbags(run_dir):
 
 
 def test_metadata_counts_match_the_mcap_summary(run_dir):
-    """metadata.yaml's per-topic counts equal the MCAP summary statistics."""
+    """The per-topic counts of metadata.yaml equal the MCAP summary statistics."""
     import yaml
     from mcap.reader import make_reader
     meta = yaml.safe_load((run_dir / 'bag' / 'metadata.yaml').read_text())

@@ -11,7 +11,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 PACKAGE = 'biped_gait'
-EXECUTABLES = ('biped-gait', 'gait_server', 'biped_sim', 'recorder')
+EXECUTABLES = ('biped-gait', 'gait_server', 'biped_sim', 'recorder', 'walk_driver',
+               'biped-gait-demo')
 
 # Non-ROS imports: module -> (rosdep key in package.xml or None, name on the package index).
 THIRD_PARTY = {
@@ -108,7 +109,7 @@ def test_name_and_version_agree(package, distribution) -> None:
 
 
 def test_entry_points(distribution) -> None:
-    """setup.py installs the four executables as console scripts."""
+    """setup.py installs the executables as console scripts."""
     scripts = distribution.entry_points['console_scripts']
     assert sorted(s.split('=')[0].strip() for s in scripts) == sorted(EXECUTABLES)
 

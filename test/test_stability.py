@@ -13,7 +13,7 @@ LOW = ControllerGains(kp=100.0, kd=20.0)     # too soft: the orbit is unstable
 
 @pytest.fixture(scope='module')
 def gait():
-    """The paper's gait (stability is a property of the paper robot's closed loop)."""
+    """Return the walk of the paper's robot (closed-loop stability is per robot)."""
     return synthesize(default_parameters()).gait
 
 
