@@ -168,9 +168,10 @@ class Gait:
         time = np.atleast_1d(np.asarray(time, dtype=float))
         step = np.floor(time / self.step_duration + 1e-12).astype(np.int64)
         local = np.clip(time - step * self.step_duration, 0.0, self.step_duration)
-        # Steps repeat: evaluate each distinct step time once (a cycle has each twice).
+        # Steps repeat: evaluate each distinct step time once (a cycle has each twice),
+        # reusing the step evaluated by the synthesis when it holds those times.
         unique, index = np.unique(np.round(local, 12), return_inverse=True)
-        ev = evaluate_step(self, unique)
+        ev = self._cached_step(unique)
         ev = {k: (v[index] if isinstance(v, np.ndarray) else v) for k, v in ev.items()}
         m = ev['motion']
         motion = StepMotion(*(getattr(m, f)[index] for f in (
@@ -202,6 +203,22 @@ class Gait:
             right_tip=_readonly(np.where(right[:, None], stance_tip, swing_tip)),
             grf_left=_readonly(np.where(right[:, None], front, rear)),
             grf_right=_readonly(np.where(right[:, None], rear, front)))
+
+    def remember_step(self, t: np.ndarray, evaluation: Dict[str, np.ndarray]) -> None:
+        """Keep ``evaluate_step(self, t)`` for :meth:`sample` (set by the synthesis)."""
+        object.__setattr__(self, '_step_cache', (np.round(t, 12), evaluation))
+
+    def _cached_step(self, t: np.ndarray) -> Dict[str, np.ndarray]:
+        cache = getattr(self, '_step_cache', None)
+        if cache is not None:
+            times, ev = cache
+            idx = np.clip(np.searchsorted(times, t), 0, len(times) - 1)
+            if np.array_equal(times[idx], t):
+                m = ev['motion']
+                motion = StepMotion(*(getattr(m, f)[idx] for f in (
+                    't', 'phase', 'theta', 'dtheta', 'ddtheta', 'hip', 'swing_tip')))
+                return {k: (motion if k == 'motion' else v[idx]) for k, v in ev.items()}
+        return evaluate_step(self, t)
 
     def sample_cycle(self, rate: float) -> GaitSamples:
         """One full cycle (two steps) sampled at ``rate`` [Hz], end excluded."""

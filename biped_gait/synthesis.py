@@ -131,6 +131,7 @@ def synthesize(params: GaitParameters, robot: Optional[RobotModel] = None,
     t = np.linspace(0.0, gait.step_duration, count + 1)
     t = np.union1d(t, [p.single_support_duration])
     ev = evaluate_step(gait, t)
+    gait.remember_step(t, ev)
     report = replace(_validate(gait, ev), chosen=dict(chosen))
     return SynthesisResult(gait=gait, report=report)
 
