@@ -77,6 +77,8 @@ setpoint, e.g. after a fall.
 
 import math
 import multiprocessing
+import os
+import queue
 import signal
 import struct
 import sys
@@ -376,21 +378,26 @@ class SimulationLoop:
     slows it down (``biped_sim`` with recording used ~50 % of a core in the
     simulation thread, ~2.5x its stand-alone cost).
 
-    Messages in: ``('points', times_ns, pos, vel, acc, eff, received_monotonic)``,
-    ``('gains', kp, kd, torque_limit)``, ``('reset',)``, ``('stop',)``.
+    Messages in (a ``multiprocessing.Queue``, so that the node never blocks on a send):
+    ``('points', times_ns, pos, vel, acc, eff, received_monotonic)``, ``('gains', kp,
+    kd, torque_limit)``, ``('reset',)``; ``stop`` (an ``Event``) ends the loop.
     Messages out: ``('ready',)``, ``('tick', tick, stamp_ns, time, joints (18,), state
     or None, setpoint or None, events)``, ``('log', severity, text)``, ``('stats',
     dict)`` (the last), ``('fatal', traceback)``.
 
     Args:
         settings: the node's parameter values (name -> value).
-        conn: the worker's end of a ``multiprocessing.Pipe``.
+        inbox: queue of messages from the node.
+        conn: the worker's sending end of a ``multiprocessing.Pipe``.
+        stop: set by the node to end the loop.
     """
 
-    def __init__(self, settings: Dict[str, Any], conn: Any) -> None:
+    def __init__(self, settings: Dict[str, Any], inbox: Any, conn: Any, stop: Any) -> None:
         p = settings
         self.p = p
+        self.inbox = inbox
         self.conn = conn
+        self.stop_event = stop
         robot = load_robot(p['robot'])
         self.controller = TrackingController(robot, _gains(p))
         config = SimulatorConfig(
@@ -426,11 +433,14 @@ class SimulationLoop:
 
     def _poll(self, timeout: float = 0.0) -> None:
         """Take every message from the node (waiting up to ``timeout`` [s] for one)."""
-        conn = self.conn
-        if not conn.poll(timeout):
+        if self.stop_event.is_set():
+            self.stop = True
+        try:
+            message = self.inbox.get(timeout=timeout) if timeout > 0 else \
+                self.inbox.get_nowait()
+        except queue.Empty:
             return
         while True:
-            message = conn.recv()
             kind = message[0]
             if kind == 'points':
                 self.pending.append(message[1:6])
@@ -440,9 +450,9 @@ class SimulationLoop:
                 self.controller.gains = ControllerGains(*message[1:])
             elif kind == 'reset':
                 self.reset_requested = True
-            elif kind == 'stop':
-                self.stop = True
-            if not conn.poll():
+            try:
+                message = self.inbox.get_nowait()
+            except queue.Empty:
                 return
 
     def _merge(self) -> bool:
@@ -501,7 +511,6 @@ class SimulationLoop:
                 self.sim.fallen = True
             self.stats['ticks'] = tick
             self._send_tick(tick, events)
-        self.conn.send(('stats', dict(self.stats, steps=self.sim.steps)))
 
     def _send_tick(self, tick: int, events: List[SimEvent]) -> None:
         stamp = self.origin_ns + int(round(self.sim.time * _NS))
@@ -568,14 +577,17 @@ class SimulationLoop:
         return events
 
 
-def _worker(settings: Dict[str, Any], conn: Any) -> None:
+def _worker(settings: Dict[str, Any], inbox: Any, conn: Any, stop: Any) -> None:
     """Entry point of the simulation process (``multiprocessing``, spawn start method)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the node coordinates the shutdown
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    parent = os.getppid()
+    threading.Thread(target=_orphan_watch, args=(parent,), daemon=True).start()
     try:
-        loop = SimulationLoop(settings, conn)
+        loop = SimulationLoop(settings, inbox, conn, stop)
         conn.send(('ready',))
         loop.run()
+        conn.send(('stats', dict(loop.stats, steps=loop.sim.steps)))
     except (EOFError, BrokenPipeError, OSError):
         pass                                         # the node is gone
     except Exception:                                # noqa: B902 -- report, then end
@@ -583,6 +595,13 @@ def _worker(settings: Dict[str, Any], conn: Any) -> None:
             conn.send(('fatal', traceback.format_exc()))
         except (BrokenPipeError, OSError):
             pass
+
+
+def _orphan_watch(parent: int) -> None:
+    """End the simulation process when the node's process is gone (e.g. SIGKILL-ed)."""
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(0)
 
 
 def _every(rate: float, value: float) -> int:
@@ -655,9 +674,11 @@ class BipedSim(Node):
             self._start_recording(str(p['bag_dir']))
 
         context = multiprocessing.get_context('spawn')
-        self._conn, child = context.Pipe()
-        self._send_lock = threading.Lock()
-        self._process = context.Process(target=_worker, args=(dict(p), child),
+        self._conn, child = context.Pipe(duplex=False)
+        self._inbox = context.Queue()
+        self._stop = context.Event()
+        self._process = context.Process(target=_worker,
+                                        args=(dict(p), self._inbox, child, self._stop),
                                         name='biped_sim_dynamics', daemon=True)
         self._process.start()
         child.close()
@@ -718,11 +739,11 @@ class BipedSim(Node):
         return SetParametersResult(successful=True)
 
     def _send(self, message: tuple) -> None:
-        with self._send_lock:
-            try:
-                self._conn.send(message)
-            except (BrokenPipeError, OSError):
-                pass                                 # the simulation process has ended
+        """Queue a message for the simulation process (never blocks)."""
+        try:
+            self._inbox.put_nowait(message)
+        except (ValueError, OSError):
+            pass                                     # closed: shutting down
 
     # -- recording -------------------------------------------------------------------
     def _start_recording(self, bag_dir: str) -> None:
@@ -813,22 +834,22 @@ class BipedSim(Node):
                     self._log('error', 'the simulation process ended')
                 return
             kind = message[0]
-            if kind == 'tick':
-                try:
+            try:
+                if kind == 'tick':
                     self._publish(*message[1:])
-                except Exception as err:    # noqa: B902 -- e.g. the context shut down
-                    if self.context.ok() and not failed:
-                        failed = True
-                        self._log('error', f'publishing failed: {type(err).__name__}: '
-                                  f'{err}\n{traceback.format_exc()}')
-            elif kind == 'log':
-                self._log(message[1], message[2])
-            elif kind == 'stats':
-                self._stats = message[1]
-                return
-            elif kind == 'fatal':
-                self._log('error', f'simulation process failed:\n{message[1]}')
-                return
+                elif kind == 'log':
+                    self._log(message[1], message[2])
+                elif kind == 'stats':
+                    self._stats = message[1]
+                    return
+                elif kind == 'fatal':
+                    self._log('error', f'simulation process failed:\n{message[1]}')
+                    return
+            except Exception as err:        # noqa: B902 -- e.g. the context shut down
+                if self.context.ok() and not failed:
+                    failed = True
+                    print(f'biped_sim: publishing failed: {type(err).__name__}: {err}\n'
+                          f'{traceback.format_exc()}', file=sys.stderr, flush=True)
 
     def _build_templates(self) -> Dict[str, MessageTemplate]:
         names = list(JOINT_NAMES)
@@ -976,8 +997,10 @@ class BipedSim(Node):
         """Stop the simulation process, then finish the bag (safe to call twice)."""
         if not self._finished:
             self._finished = True
-            self._send(('stop',))
+            self._stop.set()
             self._thread.join(timeout=3.0)
+            self._inbox.close()
+            self._inbox.cancel_join_thread()
             self._process.join(timeout=3.0)
             if self._process.is_alive():
                 self._process.kill()
@@ -992,10 +1015,14 @@ class BipedSim(Node):
 
     def _log(self, severity: str, text: str) -> None:
         """Log through the node, or to stderr once the context is shut down."""
-        if self.context.ok():
-            getattr(self.get_logger(), severity)(text)
-        else:
+        if not self.context.ok():
             print(f'[{severity.upper()}] [biped_sim]: {text}', file=sys.stderr, flush=True)
+        elif severity == 'error':               # rclpy: one severity per call site
+            self.get_logger().error(text)
+        elif severity == 'warning':
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
 
     def destroy_node(self) -> None:
         """Finish, then destroy the node."""
