@@ -17,6 +17,7 @@ DEMO_ARGS ?=
 DEMO_ARGS += $(if $(STEPS),--steps $(STEPS))
 DEMO_ARGS += $(if $(PARAMS),--params-file $(PARAMS))
 DEMO_ARGS += $(if $(RATE),--rate $(RATE))
+DEMO_ARGS += $(if $(ENGINE),--engine $(ENGINE))
 
 STAMP := $(VENV)/.installed
 

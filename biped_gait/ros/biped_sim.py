@@ -174,7 +174,12 @@ PARAMETERS: Dict[str, Tuple[Any, str, bool]] = {
                                             'bag metadata', False),
     'robot': ('paper', "robot model: 'paper', a name in config/robots/ or a YAML path",
               False),
+    'engine': ('paper', "dynamics engine: 'paper' (the Appendix model, A1-A3) or 'mujoco' "
+               '(biped_gait.mujoco_engine, same robot file and controller)', False),
 }
+
+#: Values of the ``engine`` parameter.
+ENGINES = ('paper', 'mujoco')
 
 _POSITIVE = ('integrator_step', 'control_rate', 'stream_timeout', 'hold_time_constant',
              'resume_blend', 'friction_coefficient', 'fall_torso_tilt', 'scrape_clearance',
@@ -213,10 +218,10 @@ class MessageTemplate:
             if offset < 0 or data.find(key, offset + 1) >= 0 or (offset - 4) % 8:
                 raise RuntimeError(f'cannot template {self.type_name}')
             offsets.append(offset)
-        self.size = len(data)
-        width = 4 + 8 * -(-(self.size - 4) // 8)
+        self.size = _exact_size(data, msg)
+        width = 4 + 8 * -(-(len(data) - 4) // 8)
         self._buffer = np.zeros(width, dtype=np.uint8)
-        self._buffer[:self.size] = np.frombuffer(data, dtype=np.uint8)
+        self._buffer[:len(data)] = np.frombuffer(data, dtype=np.uint8)
         self._index = (np.array(offsets) - 4) // 8
         check = np.linspace(-3.0, 3.0, count)
         expected = self._filled(msg, check)
@@ -239,6 +244,25 @@ class MessageTemplate:
         buffer[4:].view('<f8')[self._index] = values
         struct.pack_into('<iI', buffer, 4, *divmod(int(stamp_ns), _NS))
         return buffer[:self.size].tobytes()
+
+
+def _exact_size(data: bytes, msg: Any) -> int:
+    """Length of ``data`` without trailing alignment padding after the last field.
+
+    rclpy's serialiser can leave up to 4 bytes of padding after a message ending in an
+    empty sequence; strict CDR readers (rosbags) reject those bytes, so they are cut
+    while the shorter buffer still deserialises to the same message.
+    """
+    size = len(data)
+    while size > 8:
+        try:
+            if deserialize_message(data[:size - 4], type(msg)) != deserialize_message(
+                    data, type(msg)):
+                break
+        except Exception:  # a truncated buffer is rejected by the deserialiser
+            break
+        size -= 4
+    return size
 
 
 def _type_name(msg_type: Any) -> str:
@@ -407,7 +431,11 @@ class SimulationLoop:
             fall_torso_tilt=float(p['fall_torso_tilt']),
             scrape_clearance=float(p['scrape_clearance']),
             contact_tolerance=float(p['contact_tolerance']))
-        self.sim = HybridSimulator(robot, self.controller, config)
+        if p['engine'] == 'mujoco':
+            from biped_gait.mujoco_engine import MujocoSimulator
+            self.sim = MujocoSimulator(robot, self.controller, config)
+        else:
+            self.sim = HybridSimulator(robot, self.controller, config)
         self.rate = float(p['control_rate'])
         self.period = 1.0 / self.rate
         self.period_ns = int(round(_NS / self.rate))
@@ -730,6 +758,10 @@ class BipedSim(Node):
                 return SetParametersResult(
                     successful=False,
                     reason=f'{param.name}: {value!r} is not a {type(default).__name__}')
+            elif param.name == 'engine' and value not in ENGINES:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'engine: {value!r} is not one of {", ".join(ENGINES)}')
             changes[param.name] = value
         if self._declaring:
             return SetParametersResult(successful=True)

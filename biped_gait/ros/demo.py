@@ -164,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
     procs.start('gait_server', ['--params-file', str(params_file), '-p', 'autostart:=false',
                                 '-p', f'control_rate:={rate}'])
     procs.start('biped_sim', ['-p', f'bag_dir:={bag_dir}', '-p', f'control_rate:={rate}',
-                              '-p', f'friction_coefficient:={params.friction_coefficient}'])
+                              '-p', f'friction_coefficient:={params.friction_coefficient}',
+                              '-p', f'engine:={args.engine}'])
     failures: List[str] = []
     import rclpy
     from biped_gait.ros.walk_driver import WalkDriver
@@ -259,6 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--out', default='runs', help='parent of the run directory')
     parser.add_argument('--timeout', type=float, default=120.0, help='walk timeout [s]')
     parser.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID to use')
+    parser.add_argument('--engine', choices=('paper', 'mujoco'), default='paper',
+                        help='dynamics engine of biped_sim (default: the paper model)')
     return parser
 
 
