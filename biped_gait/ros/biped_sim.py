@@ -1077,15 +1077,12 @@ def main(args: Optional[List[str]] = None) -> int:
         print(f'biped_sim: cannot start: {err}', file=sys.stderr)
         rclpy.try_shutdown()
         return 1
-    from biped_gait.ros.recorder import make_executor
+    from biped_gait.ros.recorder import make_executor, spin_until_shutdown
     executor = make_executor()
     executor.add_node(node)
     code = 0
     try:
-        # spin_once, not spin(): rclpy 7.1's EventsExecutor.spin() keeps running after a
-        # signal shut the context down (see biped_gait.ros.recorder.main).
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -567,6 +567,16 @@ def make_executor() -> Any:
         return SingleThreadedExecutor()
 
 
+def spin_until_shutdown(executor: Any) -> None:
+    """Spin until the context shuts down (SIGINT/SIGTERM raise as usual).
+
+    Not ``executor.spin()``: rclpy 7.1's EventsExecutor.spin() does not return when a
+    signal shuts the context down (it busy-loops); spin_once raises as it should.
+    """
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+
+
 def main(args: Optional[List[str]] = None) -> int:
     """Run the recorder until SIGINT/SIGTERM; return the exit code.
 
@@ -586,10 +596,7 @@ def main(args: Optional[List[str]] = None) -> int:
     executor.add_node(node)
     code = 0
     try:
-        # Not executor.spin(): rclpy 7.1's EventsExecutor.spin() does not return when a
-        # signal shuts the context down (it busy-loops); spin_once raises as it should.
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
