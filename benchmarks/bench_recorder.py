@@ -95,7 +95,7 @@ def _raw_mcap(directory: Path, compression: Compression, payloads: List[bytes],
     return {'seconds': seconds, 'file_bytes': path.stat().st_size}
 
 
-def run(messages: int = DEFAULT_MESSAGES) -> List[Dict[str, object]]:
+def run(quick: bool = False, messages: int = DEFAULT_MESSAGES) -> List[Dict[str, object]]:
     """Measure; one row per (writer, compression, quantity).
 
     Returns:
@@ -123,7 +123,22 @@ def run(messages: int = DEFAULT_MESSAGES) -> List[Dict[str, object]]:
                     {'benchmark': f'{name}.ratio', 'value': payload_bytes / result['file_bytes'],
                      'unit': 'x', 'note': 'payload bytes / file bytes'},
                 ]
+    rows += live_drops(15.0 if quick else 60.0)
     return rows
+
+
+def live_drops(seconds: float) -> List[Dict[str, object]]:
+    """Recorder drops live: gait_server + biped_sim (recording) at 500 Hz and 1 kHz."""
+    from soak import soak
+    out = []
+    for rate in (500, 1000):
+        r = soak(seconds / 60.0, rate, warmup=3.0, quiet=True)
+        note = (f"{seconds:g} s walking, {r['received']} received, "
+                f"{r['missed_ticks']} missed setpoint ticks, falls {r['falls']}")
+        out.append({'benchmark': f'recorder live drops at {rate} Hz', 'value': r['dropped'],
+                    'unit': 'msgs', 'note': note})
+    return out
+
 
 
 def _table(rows: List[Dict[str, object]]) -> str:

@@ -13,43 +13,38 @@ from pathlib import Path
 import sys
 import tempfile
 import time
+from typing import Dict
 
 import numpy as np
 
 
-def main(argv=None) -> int:
-    """Run the soak; exit 1 if a target is missed."""
+def soak(minutes: float, rate: int, warmup: float = 30.0, quiet: bool = False) -> Dict:
+    """Walk ``minutes`` at ``rate`` with recording; return drops, missed ticks, RSS growth."""
     from biped_gait.ros.demo import _environment, Supervisor
     from biped_gait.walk_analysis import find_mcap
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--minutes', type=float, default=10.0)
-    parser.add_argument('--rate', type=int, default=1000)
-    parser.add_argument('--warmup', type=float, default=30.0, help='[s] before the RSS baseline')
-    args = parser.parse_args(argv)
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp)
         env = _environment(None)
         procs = Supervisor(run_dir, env)
-        procs.start('gait_server', ['-p', f'control_rate:={args.rate}'])
-        procs.start('biped_sim', ['-p', f'control_rate:={args.rate}',
+        procs.start('gait_server', ['-p', f'control_rate:={rate}'])
+        procs.start('biped_sim', ['-p', f'control_rate:={rate}',
                                   '-p', f'bag_dir:={run_dir / "bag"}'])
-        print(f'[soak] {args.minutes:g} min at {args.rate} Hz, ROS_DOMAIN_ID='
-              f'{env["ROS_DOMAIN_ID"]}', flush=True)
-        time.sleep(args.warmup)
+        if not quiet:
+            print(f'[soak] {minutes:g} min at {rate} Hz, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}',
+                  flush=True)
+        time.sleep(warmup)
         base = {n: procs.memory_mb(n, 'VmRSS') for n in procs.procs}
-        end = time.monotonic() + 60 * args.minutes
-        while time.monotonic() < end:
+        end = time.monotonic() + 60 * minutes
+        died = None
+        while time.monotonic() < end and not died:
             died = procs.died()
-            if died:
-                print(f'[soak] {died}', file=sys.stderr)
-                break
-            time.sleep(5)
+            time.sleep(min(5.0, max(end - time.monotonic(), 0.0)))
         final = {n: procs.memory_mb(n, 'VmRSS') for n in procs.procs}
         codes = {n: procs.stop(n, 60) for n in ('biped_sim', 'gait_server')}
         procs.kill_all()
-        from mcap.reader import make_reader
-        from mcap_ros2.decoder import DecoderFactory
-        stamps, falls, dropped = [], 0, None
+        stamps, falls = [], 0
         with open(find_mcap(run_dir / 'bag'), 'rb') as f:
             reader = make_reader(f, decoder_factories=[DecoderFactory()])
             for _, ch, _, msg in reader.iter_decoded_messages(
@@ -59,17 +54,34 @@ def main(argv=None) -> int:
                 else:
                     falls += sum(1 for s in msg.status if s.name.endswith('fall'))
             meta = {m.name: m.metadata for m in reader.iter_metadata()}
-            dropped = int(meta.get('recorder_stats', {}).get('dropped', -1))
-        period = round(1e9 / args.rate)
-        gaps = np.diff(np.array(stamps, dtype=np.int64)) if len(stamps) > 1 else np.array([])
-        missed = int(np.sum(np.maximum(np.round(gaps / period) - 1, 0)))
-    growth = {n: (final[n] - base[n]) if final[n] and base[n] else None for n in base}
-    print(f'[soak] setpoints recorded {len(stamps)}, missed ticks {missed}, dropped {dropped}, '
-          f'falls {falls}, exit codes {codes}')
-    for name, g in growth.items():
-        print(f'[soak] RSS {name}: {base[name]:.1f} -> {final[name]:.1f} MB (growth {g:+.2f} MB)')
-    ok = (missed == 0 and dropped == 0 and falls == 0
-          and all(g is not None and g < 5.0 for g in growth.values()))
+    period = round(1e9 / rate)
+    gaps = np.diff(np.array(stamps, dtype=np.int64)) if len(stamps) > 1 else np.array([])
+    return {
+        'setpoints': len(stamps), 'falls': falls, 'died': died, 'exit_codes': codes,
+        'missed_ticks': int(np.sum(np.maximum(np.round(gaps / period) - 1, 0))),
+        'dropped': int(meta.get('recorder_stats', {}).get('dropped', -1)),
+        'received': int(meta.get('recorder_stats', {}).get('received', -1)),
+        'rss_start': base, 'rss_end': final,
+        'rss_growth': {n: (final[n] - base[n]) if final[n] and base[n] else None
+                       for n in base},
+    }
+
+
+def main(argv=None) -> int:
+    """Run the soak; exit 1 if a target is missed."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--minutes', type=float, default=10.0)
+    parser.add_argument('--rate', type=int, default=1000)
+    parser.add_argument('--warmup', type=float, default=30.0, help='[s] before the RSS baseline')
+    args = parser.parse_args(argv)
+    r = soak(args.minutes, args.rate, args.warmup)
+    print(f"[soak] setpoints recorded {r['setpoints']}, missed ticks {r['missed_ticks']}, "
+          f"dropped {r['dropped']}, falls {r['falls']}, exit codes {r['exit_codes']}")
+    for name, g in r['rss_growth'].items():
+        print(f"[soak] RSS {name}: {r['rss_start'][name]:.1f} -> {r['rss_end'][name]:.1f} MB "
+              f'(growth {g:+.2f} MB)')
+    ok = (r['missed_ticks'] == 0 and r['dropped'] == 0 and r['falls'] == 0 and not r['died']
+          and all(g is not None and g < 5.0 for g in r['rss_growth'].values()))
     print('[soak] PASS' if ok else '[soak] FAIL')
     return 0 if ok else 1
 
