@@ -140,7 +140,6 @@ def live_drops(seconds: float) -> List[Dict[str, object]]:
     return out
 
 
-
 def _table(rows: List[Dict[str, object]]) -> str:
     width = max(len(str(r['benchmark'])) for r in rows)
     lines = [f'{"benchmark":<{width}}  {"value":>12}  unit   note']
