@@ -41,7 +41,8 @@ def table(rows: List[Dict[str, object]]) -> str:
     for r in rows:
         value = r['value']
         text = f'{value:.4g}' if isinstance(value, float) else str(value)
-        lines.append(f"| {r['suite']} | {r['benchmark']} | {text} | {r['unit']} | {r['note']} |")
+        note = str(r['note']).replace('|', '\\|')
+        lines.append(f"| {r['suite']} | {r['benchmark']} | {text} | {r['unit']} | {note} |")
     return '\n'.join(lines)
 
 
