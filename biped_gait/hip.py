@@ -11,17 +11,22 @@ The choice of V_h1, V_h2 that maximises the double-support ZMP margin is in
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from biped_gait.polynomial import evaluate
 
 
-def hermite_cubic(x0: float, v0: float, x1: float, v1: float, duration: float) -> np.ndarray:
-    """Ascending coefficients of the cubic with x(0)=x0, x'(0)=v0, x(T)=x1, x'(T)=v1."""
+def hermite_cubic(x0: ArrayLike, v0: ArrayLike, x1: ArrayLike, v1: ArrayLike,
+                  duration: float) -> np.ndarray:
+    """Ascending coefficients of the cubic with x(0)=x0, x'(0)=v0, x(T)=x1, x'(T)=v1.
+
+    Arguments broadcast: arrays of end values give coefficient rows (..., 4).
+    """
     t = duration
-    dx = x1 - x0
-    c2 = (3 * dx - (2 * v0 + v1) * t) / t ** 2
-    c3 = (-2 * dx + (v0 + v1) * t) / t ** 3
-    return np.array([x0, v0, c2, c3])
+    dx = np.subtract(x1, x0)
+    c2 = (3 * dx - (2 * np.asarray(v0) + v1) * t) / t ** 2
+    c3 = (-2 * dx + (np.asarray(v0) + v1) * t) / t ** 3
+    return np.stack(np.broadcast_arrays(np.asarray(x0, dtype=float), v0, c2, c3), -1)
 
 
 @dataclass(frozen=True)

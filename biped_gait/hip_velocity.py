@@ -15,6 +15,7 @@ from typing import Tuple
 import numpy as np
 
 from biped_gait.exceptions import InfeasibleGaitError
+from biped_gait.hip import hermite_cubic
 from biped_gait.kinematics import com_kinematics, leg_ik, leg_rates
 from biped_gait.parameters import GaitParameters, PARAMETER_SPECS
 from biped_gait.polynomial import evaluate
@@ -29,14 +30,6 @@ COARSE, FINE, LEVELS = 13, 7, 4
 #: Points of the ZMP table over the hip positions met in double support.
 TABLE_POINTS = 257
 _SS_SAMPLES = 25
-
-
-def _hermite_rows(x0: float, v0: np.ndarray, x1: float, v1: np.ndarray,
-                  duration: float) -> np.ndarray:
-    """Cubic coefficients (C, 4) for vectors of end velocities (see hip.hermite_cubic)."""
-    t, dx = duration, x1 - x0
-    return np.stack([np.full(v0.shape, x0), v0, (3 * dx - (2 * v0 + v1) * t) / t ** 2,
-                     (-2 * dx + (v0 + v1) * t) / t ** 3], -1)
 
 
 def _powers(t: np.ndarray, derivative: int) -> np.ndarray:
@@ -114,10 +107,10 @@ class MarginSearch:
     def margins(self, v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
         """Margin [m] of each pair (C,), -inf where a posture leaves the leg reach."""
         p, robot = self.p, self.robot
-        d = _hermite_rows(p.hip_offset_double, v2, p.step_length / 2 - p.hip_offset_single,
+        d = hermite_cubic(p.hip_offset_double, v2, p.step_length / 2 - p.hip_offset_single,
                           v1, p.double_support_duration)
         x, v, a = (d @ powers for powers in self.powers_ds)
-        c = _hermite_rows(-p.hip_offset_single, v1, p.hip_offset_double, v2,
+        c = hermite_cubic(-p.hip_offset_single, v1, p.hip_offset_double, v2,
                           p.single_support_duration)
         x_ss = c @ self.powers_ss
         h = p.hip_height
