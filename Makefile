@@ -61,9 +61,10 @@ soak: $(STAMP)
 figures: $(STAMP)
 	$(VENV)/bin/biped-gait figures --out figures
 
-# Regenerate the checked-in URDF from config/robot.yaml (test/test_urdf.py checks it).
+# Regenerate the checked-in URDFs from config/ (test/test_urdf.py checks them).
 urdf: $(STAMP)
 	$(VENV)/bin/python -m biped_gait.urdf --output urdf/biped.urdf
+	$(VENV)/bin/python -m biped_gait.urdf --robot rabbit --output urdf/rabbit.urdf
 
 clean:
 	rm -rf build install log figures benchmarks/out .pytest_cache .hypothesis *.egg-info
