@@ -38,9 +38,14 @@ def soak(minutes: float, rate: int, warmup: float = 30.0, quiet: bool = False) -
         base = {n: procs.memory_mb(n, 'VmRSS') for n in procs.procs}
         end = time.monotonic() + 60 * minutes
         died = None
+        trace = []
         while time.monotonic() < end and not died:
             died = procs.died()
             time.sleep(min(5.0, max(end - time.monotonic(), 0.0)))
+            trace.append({n: procs.memory_mb(n, 'VmRSS') for n in procs.procs})
+            if not quiet and len(trace) % 6 == 0:
+                print('[soak] RSS ' + ', '.join(f'{n} {v:.1f} MB' for n, v in trace[-1].items()
+                                                if v is not None), flush=True)
         final = {n: procs.memory_mb(n, 'VmRSS') for n in procs.procs}
         codes = {n: procs.stop(n, 60) for n in ('biped_sim', 'gait_server')}
         procs.kill_all()
@@ -61,7 +66,7 @@ def soak(minutes: float, rate: int, warmup: float = 30.0, quiet: bool = False) -
         'missed_ticks': int(np.sum(np.maximum(np.round(gaps / period) - 1, 0))),
         'dropped': int(meta.get('recorder_stats', {}).get('dropped', -1)),
         'received': int(meta.get('recorder_stats', {}).get('received', -1)),
-        'rss_start': base, 'rss_end': final,
+        'rss_start': base, 'rss_end': final, 'rss_trace': trace,
         'rss_growth': {n: (final[n] - base[n]) if final[n] and base[n] else None
                        for n in base},
     }
