@@ -16,6 +16,7 @@ Values the user gives are kept; only the 'auto' ones are searched. About 125
 syntheses at a reduced validation rate: a few tenths of a second.
 """
 
+from collections import Counter
 from dataclasses import replace
 import itertools
 from typing import Dict, List, Tuple
@@ -69,19 +70,24 @@ def choose_open_parameters(p: GaitParameters, robot: RobotModel) -> Dict[str, fl
     """
     from biped_gait.synthesis import synthesize
     scored = []
+    failures: List[InvalidParameterError] = []
     for values in candidates(p, robot):
         try:
             trial = replace(p, **values)
-        except InvalidParameterError:
-            continue
-        try:
             report = synthesize(trial, robot, rate=SEARCH_RATE).report
-        except InvalidParameterError:
+        except InvalidParameterError as err:
+            failures.append(err)
             continue
         scored.append((report.stability_margin, report.cost_of_transport, values))
     if not scored:
         names = [n for n in OPEN if getattr(p, n) is None]
-        raise InfeasibleGaitError(names, 'no automatic choice gives a feasible gait')
+        common = Counter(err.condition for err in failures).most_common(1)
+        why = ''
+        if common:
+            example = next(e for e in failures if e.condition == common[0][0])
+            names += [n for n in example.parameters if n not in names]
+            why = f' (most candidates fail: {example.condition})'
+        raise InfeasibleGaitError(names, 'no automatic choice gives a feasible gait' + why)
     best = max(s[0] for s in scored)
     near = [s for s in scored if s[0] >= best - MARGIN_TOLERANCE]
     return min(near, key=lambda s: (s[1], -s[0]))[2]

@@ -110,6 +110,8 @@ def synthesize(params: GaitParameters, robot: Optional[RobotModel] = None,
     robot = robot or load_robot()
     p = params
     chosen: Dict[str, float] = {}
+    if p.hip_height is not None and not p.hip_height < robot.leg_reach:
+        check_postures(p, robot)          # names hip_height before any automatic search
     if any(getattr(p, name) is None for name in OPEN):
         chosen = choose_open_parameters(p, robot)
         p = replace(p, **chosen)

@@ -66,3 +66,19 @@ def test_auto_makes_other_step_lengths_feasible(params, robot):
         synthesize(short, robot)
     r = synthesize(replace(short, hip_offset_single=None, hip_offset_double=None), robot)
     assert r.report.stability_margin > 0
+
+
+def test_impossible_search_names_the_constraint(params, robot):
+    """When no candidate works, the error names the auto parameters and why they fail."""
+    with pytest.raises(InvalidParameterError) as info:
+        synthesize(replace(params, hip_offset_single=None, friction_coefficient=0.05), robot)
+    assert {'hip_offset_single', 'friction_coefficient'} <= set(info.value.parameters)
+    assert 'slip' in str(info.value)
+
+
+def test_hip_above_reach_is_named_before_any_search(params, robot):
+    """A given hip_height beyond the leg reach is reported as such, not as a failed search."""
+    with pytest.raises(InvalidParameterError) as info:
+        synthesize(replace(params, hip_height=robot.leg_reach + 0.05, hip_offset_single=None),
+                   robot)
+    assert info.value.parameters == ('hip_height',)
