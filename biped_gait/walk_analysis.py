@@ -237,25 +237,20 @@ def write_walk_figures(record: WalkRecord, robot: RobotModel, mu: float,
         plt.close(fig)
         paths.append(out / name)
 
-    fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
-    for j, name in enumerate(JOINT_NAMES):
-        ax = axes[j % 3, j // 3]
-        ax.plot(record.plan_t - t0, record.plan_q[:, j], label='planned')
-        ax.plot(record.sim_t - t0, record.sim_q[:, j], '--', label='simulated')
-        ax.set(title=name, ylabel='[rad]')
-    axes[-1, 0].set_xlabel('t [s]')
-    axes[-1, 1].set_xlabel('t [s]')
-    axes[0, 0].legend()
-    save(fig, 'walk_joint_angles.png')
+    def joint_grid(planned: np.ndarray, simulated: np.ndarray, unit: str, name: str) -> None:
+        fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
+        for j, joint in enumerate(JOINT_NAMES):
+            ax = axes[j % 3, j // 3]
+            ax.plot(record.plan_t - t0, planned[:, j], label='planned')
+            ax.plot(record.sim_t - t0, simulated[:, j], '--', label='simulated')
+            ax.set(title=joint, ylabel=unit)
+        axes[-1, 0].set_xlabel('t [s]')
+        axes[-1, 1].set_xlabel('t [s]')
+        axes[0, 0].legend()
+        save(fig, name)
 
-    fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
-    for j, name in enumerate(JOINT_NAMES):
-        ax = axes[j % 3, j // 3]
-        ax.plot(record.plan_t - t0, record.plan_effort[:, j], label='planned')
-        ax.plot(record.sim_t - t0, record.sim_effort[:, j], '--', label='simulated')
-        ax.set(title=name, ylabel='[N m]')
-    axes[0, 0].legend()
-    save(fig, 'walk_torques.png')
+    joint_grid(record.plan_q, record.sim_q, '[rad]', 'walk_joint_angles.png')
+    joint_grid(record.plan_effort, record.sim_effort, '[N m]', 'walk_torques.png')
 
     fig, ax = plt.subplots(figsize=(12, 4))
     if len(record.base_t) and len(record.sim_t):
