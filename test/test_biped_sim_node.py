@@ -19,6 +19,7 @@ from typing import Dict, Iterator, List, Optional, Tuple
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
+from helpers.spinning import BackgroundSpin
 from mcap.reader import make_reader
 import numpy as np
 import pytest
@@ -125,16 +126,7 @@ class Listener:
                                       qos)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self._halt = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._halt.is_set() and self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:       # noqa: B902 -- shutdown
-                return
+        self._spinner = BackgroundSpin(self.executor, self.context)
 
     def _on_state(self, data: bytes) -> None:
         with self.lock:
@@ -175,8 +167,7 @@ class Listener:
 
     def close(self) -> None:
         """Stop spinning and shut the test's context down."""
-        self._halt.set()
-        self._thread.join(timeout=2)
+        self._spinner.stop()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 

@@ -20,6 +20,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
+from helpers.spinning import BackgroundSpin
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
@@ -140,16 +141,7 @@ class Client:
         }
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(node)
-        self._halt = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._halt.is_set() and self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:       # noqa: B902 -- shutdown
-                return
+        self._spinner = BackgroundSpin(self.executor, self.context)
 
     def _on_stream(self, data: bytes) -> None:
         with self.lock:
@@ -208,8 +200,7 @@ class Client:
 
     def close(self) -> None:
         """Stop spinning, destroy the node, shut the context down."""
-        self._halt.set()
-        self._thread.join(timeout=2.0)
+        self._spinner.stop()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
