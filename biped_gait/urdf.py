@@ -44,12 +44,18 @@ positive when bent forward, as :mod:`biped_gait.joints` states.
 Joint limits, efforts and velocities are not from the paper: they are generous
 bounds for visualisation and simulation (hip and ankle within +/-1.6 rad, knee
 within [0, 2.6] rad, 200 N m, 30 rad/s).
+
+The ``<ros2_control>`` block describes one system (``hardware_plugin``, by default
+``mock_components/GenericSystem``) with a ``position`` and a ``velocity`` command
+interface and ``position`` and ``velocity`` state interfaces per joint, what the
+JointTrajectoryController of ``config/ros2_controllers.yaml`` claims; command limits
+are the joint limits above, every state starts at 0.
 """
 
 import argparse
 import sys
 from typing import List, Optional, Sequence, Tuple
-from xml.sax.saxutils import quoteattr
+from xml.sax.saxutils import escape, quoteattr
 
 from biped_gait.robot import load_robot, RobotModel
 
@@ -62,6 +68,12 @@ JOINT_LIMITS = {'hip': (-1.6, 1.6), 'knee': (0.0, 2.6), 'ankle': (-1.6, 1.6)}
 #: Effort [N m] and velocity [rad/s] limits of every joint (not from the paper).
 JOINT_EFFORT = 200.0
 JOINT_VELOCITY = 30.0
+
+#: Default ros2_control hardware plugin of the ``<ros2_control>`` system.
+DEFAULT_HARDWARE_PLUGIN = 'mock_components/GenericSystem'
+#: Command and state interfaces of every joint in the ``<ros2_control>`` block.
+COMMAND_INTERFACES = ('position', 'velocity')
+STATE_INTERFACES = ('position', 'velocity')
 
 _LEG_RADIUS = 0.025       # m, visual only
 _FOOT_RADIUS = 0.02       # m, visual only
@@ -147,17 +159,47 @@ def _leg(side: str, robot: RobotModel) -> List[str]:
     return lines
 
 
-def generate_urdf(robot: RobotModel) -> str:
+def _ros2_control(name: str, plugin: str) -> List[str]:
+    """The ``<ros2_control>`` system of every joint (see the module docstring)."""
+    lines = [f'  <ros2_control name={quoteattr(name)} type="system">',
+             '    <hardware>',
+             f'      <plugin>{escape(plugin)}</plugin>',
+             '    </hardware>']
+    for side in ('left', 'right'):
+        for kind in ('hip', 'knee', 'ankle'):
+            lower, upper = JOINT_LIMITS[kind]
+            limits = {'position': (lower, upper),
+                      'velocity': (-JOINT_VELOCITY, JOINT_VELOCITY)}
+            lines.append(f'    <joint name="{side}_{kind}">')
+            for interface in COMMAND_INTERFACES:
+                low, high = limits[interface]
+                lines += [f'      <command_interface name="{interface}">',
+                          f'        <param name="min">{_num(low)}</param>',
+                          f'        <param name="max">{_num(high)}</param>',
+                          '      </command_interface>']
+            for interface in STATE_INTERFACES:     # start at rest, joints at 0
+                lines += [f'      <state_interface name="{interface}">',
+                          '        <param name="initial_value">0</param>',
+                          '      </state_interface>']
+            lines.append('    </joint>')
+    lines.append('  </ros2_control>')
+    return lines
+
+
+def generate_urdf(robot: RobotModel,
+                  hardware_plugin: Optional[str] = DEFAULT_HARDWARE_PLUGIN) -> str:
     """URDF (XML text) of the five-link biped described by ``robot``.
 
     Args:
         robot: masses [kg], inertias [kg m^2], lengths [m] and CoM offsets [m];
             the stance-side thigh (index 1), shank (index 0) and the torso
             (index 2) are used for both legs.
+        hardware_plugin: ros2_control hardware plugin of the ``<ros2_control>``
+            system; None or '' leaves the block out.
 
     Returns:
-        The URDF document, ending in a newline. Frames and joints are described
-        in the module docstring.
+        The URDF document, ending in a newline. Frames, joints and the
+        ``<ros2_control>`` block are described in the module docstring.
     """
     torso_l, torso_d = float(robot.length[_TORSO]), float(robot.com[_TORSO])
     lines = [
@@ -177,6 +219,8 @@ def generate_urdf(robot: RobotModel) -> str:
     ])
     lines += _leg('left', robot)
     lines += _leg('right', robot)
+    if hardware_plugin:
+        lines += _ros2_control(f'{robot.name}_system', hardware_plugin)
     lines.append('</robot>')
     return '\n'.join(lines) + '\n'
 
@@ -198,8 +242,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                         ' default: config/robot.yaml')
     parser.add_argument('--output', '-o', default=None,
                         help='write to this file instead of standard output')
+    parser.add_argument('--hardware-plugin', default=DEFAULT_HARDWARE_PLUGIN,
+                        help='ros2_control hardware plugin of the <ros2_control> block'
+                        f" (default {DEFAULT_HARDWARE_PLUGIN}; '' leaves the block out)")
     args = parser.parse_args(argv)
-    text = generate_urdf(load_robot(args.robot))
+    text = generate_urdf(load_robot(args.robot), args.hardware_plugin)
     if args.output:
         with open(args.output, 'w', encoding='utf-8') as stream:
             stream.write(text)

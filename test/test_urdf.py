@@ -5,10 +5,12 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
+import yaml
 
 from biped_gait.joints import JOINT_NAMES, joint_positions, SupportLeg
 from biped_gait.robot import load_robot, RobotModel, urdf_file
-from biped_gait.urdf import generate_urdf, HIP_HALF_WIDTH, JOINT_LIMITS, main
+from biped_gait.urdf import (DEFAULT_HARDWARE_PLUGIN, generate_urdf, HIP_HALF_WIDTH,
+                             JOINT_LIMITS, JOINT_VELOCITY, main)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -48,6 +50,47 @@ def test_cli_writes_a_file(robot: RobotModel, tmp_path: Path) -> None:
     out = tmp_path / 'biped.urdf'
     assert main(['--output', str(out)]) == 0
     assert out.read_text(encoding='utf-8') == generate_urdf(load_robot())
+
+
+def test_ros2_control_block_matches_the_shipped_controller(tree: ET.Element) -> None:
+    """One <ros2_control> system with the joints and interfaces of the shipped JTC.
+
+    The joints, command and state interfaces are those of config/ros2_controllers.yaml;
+    the plugin is the default (mock_components).
+    """
+    systems = tree.findall('ros2_control')
+    assert len(systems) == 1 and systems[0].get('type') == 'system'
+    assert systems[0].find('hardware/plugin').text == DEFAULT_HARDWARE_PLUGIN
+    config = yaml.safe_load((REPO / 'config' / 'ros2_controllers.yaml').read_text())
+    jtc = config['joint_trajectory_controller']['ros__parameters']
+    joints = systems[0].findall('joint')
+    assert [j.get('name') for j in joints] == list(JOINT_NAMES) == jtc['joints']
+    for joint in joints:
+        assert [c.get('name') for c in joint.findall('command_interface')] == \
+            jtc['command_interfaces']
+        assert [c.get('name') for c in joint.findall('state_interface')] == \
+            jtc['state_interfaces']
+
+
+def test_ros2_control_command_limits_are_the_joint_limits(tree: ET.Element) -> None:
+    """Position commands are bounded by the joint's limits, velocity by JOINT_VELOCITY."""
+    for joint in tree.findall('ros2_control/joint'):
+        kind = joint.get('name').split('_')[1]
+        bounds = {c.get('name'): (float(c.find("param[@name='min']").text),
+                                  float(c.find("param[@name='max']").text))
+                  for c in joint.findall('command_interface')}
+        assert bounds == {'position': JOINT_LIMITS[kind],
+                          'velocity': (-JOINT_VELOCITY, JOINT_VELOCITY)}
+
+
+def test_hardware_plugin_is_a_parameter(robot: RobotModel, tmp_path: Path) -> None:
+    """generate_urdf and the CLI name any plugin; an empty name leaves the block out."""
+    custom = ET.fromstring(generate_urdf(robot, 'my_robot/Hardware & Co'))
+    assert custom.find('ros2_control/hardware/plugin').text == 'my_robot/Hardware & Co'
+    assert ET.fromstring(generate_urdf(robot, '')).find('ros2_control') is None
+    out = tmp_path / 'real.urdf'
+    assert main(['--hardware-plugin', 'real/System', '--output', str(out)]) == 0
+    assert ET.parse(out).getroot().find('ros2_control/hardware/plugin').text == 'real/System'
 
 
 def test_moving_joints_are_the_joint_names(tree: ET.Element) -> None:

@@ -122,4 +122,105 @@
       <material name="foot"/>
     </visual>
   </link>
+  <ros2_control name="paper_five_link_system" type="system">
+    <hardware>
+      <plugin>mock_components/GenericSystem</plugin>
+    </hardware>
+    <joint name="left_hip">
+      <command_interface name="position">
+        <param name="min">-1.6</param>
+        <param name="max">1.6</param>
+      </command_interface>
+      <command_interface name="velocity">
+        <param name="min">-30</param>
+        <param name="max">30</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">0</param>
+      </state_interface>
+      <state_interface name="velocity">
+        <param name="initial_value">0</param>
+      </state_interface>
+    </joint>
+    <joint name="left_knee">
+      <command_interface name="position">
+        <param name="min">0</param>
+        <param name="max">2.6</param>
+      </command_interface>
+      <command_interface name="velocity">
+        <param name="min">-30</param>
+        <param name="max">30</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">0</param>
+      </state_interface>
+      <state_interface name="velocity">
+        <param name="initial_value">0</param>
+      </state_interface>
+    </joint>
+    <joint name="left_ankle">
+      <command_interface name="position">
+        <param name="min">-1.6</param>
+        <param name="max">1.6</param>
+      </command_interface>
+      <command_interface name="velocity">
+        <param name="min">-30</param>
+        <param name="max">30</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">0</param>
+      </state_interface>
+      <state_interface name="velocity">
+        <param name="initial_value">0</param>
+      </state_interface>
+    </joint>
+    <joint name="right_hip">
+      <command_interface name="position">
+        <param name="min">-1.6</param>
+        <param name="max">1.6</param>
+      </command_interface>
+      <command_interface name="velocity">
+        <param name="min">-30</param>
+        <param name="max">30</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">0</param>
+      </state_interface>
+      <state_interface name="velocity">
+        <param name="initial_value">0</param>
+      </state_interface>
+    </joint>
+    <joint name="right_knee">
+      <command_interface name="position">
+        <param name="min">0</param>
+        <param name="max">2.6</param>
+      </command_interface>
+      <command_interface name="velocity">
+        <param name="min">-30</param>
+        <param name="max">30</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">0</param>
+      </state_interface>
+      <state_interface name="velocity">
+        <param name="initial_value">0</param>
+      </state_interface>
+    </joint>
+    <joint name="right_ankle">
+      <command_interface name="position">
+        <param name="min">-1.6</param>
+        <param name="max">1.6</param>
+      </command_interface>
+      <command_interface name="velocity">
+        <param name="min">-30</param>
+        <param name="max">30</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">0</param>
+      </state_interface>
+      <state_interface name="velocity">
+        <param name="initial_value">0</param>
+      </state_interface>
+    </joint>
+  </ros2_control>
 </robot>

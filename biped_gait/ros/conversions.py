@@ -14,8 +14,9 @@ Frames: PointStamped in the node's ``frame_id`` with ROS axes (x forward, y left
 z up); the gait's world (x forward, y up) maps to ROS (x, 0, y).
 """
 
+from dataclasses import dataclass
 import struct
-from typing import Dict, Iterable, List, Mapping, Sequence, Tuple
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -26,6 +27,7 @@ from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from biped_gait.exceptions import InvalidParameterError
 from biped_gait.stream import Setpoints
 
 _STAMP = struct.Struct('<iI')
@@ -62,7 +64,8 @@ class _CdrWriter:
 
     def doubles(self, count: int) -> int:
         self.u32(count)
-        self.align(8)
+        if count:                   # an empty sequence has no padding (Fast-CDR)
+            self.align(8)
         offset = len(self.data)
         self.data += b'\x00' * (8 * count)
         return offset
@@ -99,6 +102,12 @@ def read_stamp(data: bytes) -> int:
     return sec * _NS + nanosec
 
 
+def restamp(data: bytes, ns: int) -> bytes:
+    """A serialized message with ``header.stamp`` set to ``ns`` [ns] (header first)."""
+    return b''.join((data[:STAMP_OFFSET], _STAMP.pack(*divmod(int(ns), _NS)),
+                     data[STAMP_OFFSET + 8:]))
+
+
 def duration(ns: int) -> Duration:
     """A Duration message of ``ns`` nanoseconds (>= 0)."""
     sec, nanosec = divmod(int(ns), _NS)
@@ -111,21 +120,119 @@ def time_msg(ns: int) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
-class TrajectoryTemplate:
-    """Serialized JointTrajectory with ``points`` points of pos/vel/acc/effort.
+#: Fields of a JointTrajectoryPoint in message order: the values ``stream_fields`` takes.
+POINT_FIELDS = ('positions', 'velocities', 'accelerations', 'effort')
+# The Setpoints attribute (biped_gait.stream) that fills each field.
+_SETPOINT_ATTRIBUTES = {'positions': 'positions', 'velocities': 'velocities',
+                        'accelerations': 'accelerations', 'effort': 'efforts'}
+#: ``stamp_mode`` values: what ``header.stamp`` of a streamed message is, and when to use it.
+STAMP_MODES = {
+    'setpoint': 'header.stamp = setpoint time of the first point; a JointTrajectoryController '
+                'then plays every point at its planned time, skipping what a late message '
+                'missed (needs the controller and the server on the same clock)',
+    'zero': 'header.stamp = 0; a JointTrajectoryController starts each message on receipt '
+            '(any clock, but every message is played late by its delivery latency)',
+}
 
-    Point ``j`` has ``time_from_start`` = round(j * 1e9 / rate) ns; the header stamp
-    is written per message with :func:`set_stamp`.
+
+@dataclass(frozen=True)
+class StreamParameter:
+    """Declaration of a read-only stream-format parameter of ``gait_server``.
+
+    The node's descriptor, the README table and the validation all come from here.
+
+    Attributes:
+        name: parameter name.
+        description: one sentence.
+        default: default value (a string, or a tuple of strings for an array).
+        choices: accepted values (of each element, for an array).
+        array: whether the value is a string array (any subset of ``choices``).
+    """
+
+    name: str
+    description: str
+    default: Union[str, Tuple[str, ...]]
+    choices: Tuple[str, ...]
+    array: bool = False
+
+    @property
+    def constraint(self) -> str:
+        """The accepted values, in words."""
+        if self.array:
+            return f'any subset of {", ".join(self.choices)}; {self.choices[0]} required'
+        return f'one of {", ".join(self.choices)}'
+
+    def check(self, value: Any) -> Union[str, Tuple[str, ...]]:
+        """Return ``value`` validated (an array in the order of ``choices``), or raise.
+
+        Raises:
+            InvalidParameterError: wrong type, unknown or repeated value, or (array) the
+                first choice missing; the message names the parameter and the limit.
+        """
+        if not self.array:
+            if not isinstance(value, str):
+                raise InvalidParameterError([self.name], 'must be a string', repr(value),
+                                            self.constraint)
+            if value not in self.choices:
+                raise InvalidParameterError([self.name], f'must be {self.constraint}',
+                                            repr(value))
+            return value
+        if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)) \
+                or not all(isinstance(v, str) for v in value):
+            raise InvalidParameterError([self.name], 'must be a string array', repr(value),
+                                        self.constraint)
+        for item in value:
+            if item not in self.choices:
+                raise InvalidParameterError([self.name], f'unknown field {item!r}: must be '
+                                            f'{self.constraint}', list(value))
+        if len(set(value)) != len(value):
+            raise InvalidParameterError([self.name], 'must not repeat a field', list(value))
+        if self.choices[0] not in value:
+            raise InvalidParameterError([self.name], f'must include {self.choices[0]} '
+                                        '(JointTrajectoryController requires them)',
+                                        list(value))
+        return tuple(c for c in self.choices if c in value)
+
+
+#: The stream-format node parameters of ``gait_server``, declared once.
+STREAM_PARAMETERS: Dict[str, StreamParameter] = {spec.name: spec for spec in (
+    StreamParameter(
+        'stream_fields', 'Fields of every joint_trajectory point; biped_sim uses all four, a '
+        'position/velocity JointTrajectoryController refuses effort', POINT_FIELDS,
+        POINT_FIELDS, array=True),
+    StreamParameter(
+        'stamp_mode', "header.stamp of joint_trajectory: 'setpoint' (time of the first point) "
+        "or 'zero' (a JointTrajectoryController starts it on receipt)", 'setpoint',
+        tuple(STAMP_MODES)),
+)}
+
+
+class TrajectoryTemplate:
+    """Serialized JointTrajectory with ``points`` points of the chosen ``fields``.
+
+    Point ``j`` has ``time_from_start`` = round(j * 1e9 / rate) ns; fields not chosen
+    are empty sequences. The header stamp is written per message by :meth:`stamped`
+    (setpoint mode) or stays 0 (zero mode).
 
     Args:
         joint_names: joint names (the arrays' column order).
         points: points per message (>= 1).
         rate: spacing of the points [Hz].
         frame_id: header.frame_id ('' for joint space).
+        fields: any subset of :data:`POINT_FIELDS` holding 'positions'
+            (``stream_fields``).
+        stamp_mode: a key of :data:`STAMP_MODES` (``stamp_mode``).
+
+    Raises:
+        InvalidParameterError: ``fields`` or ``stamp_mode`` is not accepted by
+            :data:`STREAM_PARAMETERS`.
     """
 
     def __init__(self, joint_names: Sequence[str], points: int, rate: float,
-                 frame_id: str = '') -> None:
+                 frame_id: str = '', fields: Sequence[str] = POINT_FIELDS,
+                 stamp_mode: str = 'setpoint') -> None:
+        self.fields: Tuple[str, ...] = STREAM_PARAMETERS['stream_fields'].check(fields)
+        self.stamp_mode: str = STREAM_PARAMETERS['stamp_mode'].check(stamp_mode)
         self.joint_names = tuple(joint_names)
         self.points = int(points)
         self.rate = float(rate)
@@ -137,30 +244,17 @@ class TrajectoryTemplate:
         for name in self.joint_names:
             writer.string(name)
         writer.u32(self.points)
-        starts, offsets, times = [], [], []
-        written = min(self.points, 4)
-        for j in range(written):
-            starts.append(len(writer.data))
-            offsets.append([writer.doubles(joints) for _ in range(4)])
-            times.append(writer.time(self._time_ns(j)))
+        offsets = []
+        for j in range(self.points):
+            row = []
+            for name in POINT_FIELDS:
+                if name in self.fields:
+                    row.append(writer.doubles(joints))
+                else:
+                    writer.doubles(0)
+            offsets.append(row)
+            writer.time(self._time_ns(j))
         data = np.frombuffer(bytes(writer.data), dtype=np.uint8)
-        if self.points > written:
-            # From the second point on, every point block has the same size (a multiple
-            # of 8, so the same padding): repeat the last one.
-            block = starts[3] - starts[2]
-            if starts[2] - starts[1] != block or block % 8:
-                raise RuntimeError('unexpected CDR layout of JointTrajectoryPoint')
-            more = self.points - written
-            data = np.concatenate([data, np.tile(data[starts[3]:], more)])
-            extra = np.arange(1, more + 1)[:, None] * block
-            offsets = np.vstack([offsets, np.array(offsets[3]) + extra])
-            times = np.concatenate([times, times[3] + extra[:, 0]])
-            ns = np.array([self._time_ns(j) for j in range(written, self.points)],
-                          dtype=np.int64)
-            stamp = np.zeros((more, 2), dtype='<u4')
-            stamp[:, 0], stamp[:, 1] = np.divmod(ns, _NS)
-            index = times[written:, None] + np.arange(8)
-            data[index] = stamp.view(np.uint8).reshape(more, 8)
         self.template = data
         self.size = len(data)
         # Every double sits at 4 + 8 i (the CDR body is aligned after the 4-byte
@@ -168,20 +262,25 @@ class TrajectoryTemplate:
         self._width = 4 + 8 * -(-(self.size - 4) // 8)
         self._padded = np.zeros(self._width, dtype=np.uint8)
         self._padded[:self.size] = data
-        offsets = np.asarray(offsets, dtype=np.intp).reshape(self.points, 4)
+        offsets = np.asarray(offsets, dtype=np.intp).reshape(self.points, len(self.fields))
         # Index (in doubles after the header) of every value, (point, field, joint) order.
         self._index = ((offsets[:, :, None] - 4) // 8 + np.arange(joints)).reshape(-1)
 
     def _time_ns(self, j: int) -> int:
         return int(round(j * 1e9 / self.rate))
 
-    def build(self, positions: np.ndarray, velocities: np.ndarray,
-              accelerations: np.ndarray, efforts: np.ndarray) -> np.ndarray:
-        """Serialized messages (K, size) uint8 from arrays (K, points, joints)."""
-        return self._fill(np.stack([positions, velocities, accelerations, efforts], axis=2))
+    def build(self, positions: np.ndarray, velocities: Optional[np.ndarray] = None,
+              accelerations: Optional[np.ndarray] = None,
+              efforts: Optional[np.ndarray] = None) -> np.ndarray:
+        """Serialized messages (K, size) uint8 from arrays (K, points, joints).
+
+        Arrays of fields not in :attr:`fields` are ignored (they may be None).
+        """
+        given = dict(zip(POINT_FIELDS, (positions, velocities, accelerations, efforts)))
+        return self._fill(np.stack([given[name] for name in self.fields], axis=2))
 
     def _fill(self, values: np.ndarray) -> np.ndarray:
-        """Messages from values (K, points, 4, joints): pos, vel, acc, effort."""
+        """Messages from values (K, points, len(fields), joints)."""
         out = np.empty((len(values), self._width), dtype=np.uint8)
         out[:] = self._padded
         out[:, 4:].view('<f8')[:, self._index] = values.reshape(len(values), -1)
@@ -189,23 +288,39 @@ class TrajectoryTemplate:
 
     def build_window(self, window: Setpoints, count: int) -> np.ndarray:
         """Messages of the first ``count`` ticks of ``window`` (rows i .. i + points - 1)."""
-        fields = np.stack([window.positions, window.velocities, window.accelerations,
-                           window.efforts], axis=1)
+        fields = np.stack([getattr(window, _SETPOINT_ATTRIBUTES[name]) for name in self.fields],
+                          axis=1)
         rows = np.arange(count)[:, None] + np.arange(self.points)
         return self._fill(fields[rows])
+
+    def stamped(self, block: np.ndarray, stamps: np.ndarray) -> np.ndarray:
+        """Messages (K, size) with the ``header.stamp`` of :attr:`stamp_mode`.
+
+        Args:
+            block: serialized messages (K, size) of this template.
+            stamps: setpoint time of each message's first point (K,) [ns]; written in
+                'setpoint' mode, ignored in 'zero' mode (the stamp stays 0).
+        """
+        if self.stamp_mode == 'zero':
+            return block
+        return with_stamps(block, stamps)
 
     def message(self, positions: np.ndarray, velocities: np.ndarray,
                 accelerations: np.ndarray, efforts: np.ndarray,
                 stamp: int = 0) -> JointTrajectory:
-        """The same message as a Python object, arrays (points, joints) (slow path)."""
+        """The same message as a Python object, arrays (points, joints) (slow path).
+
+        ``stamp`` [ns] is the setpoint time of the first point (ignored in 'zero' mode).
+        """
         msg = JointTrajectory(joint_names=list(self.joint_names))
         msg.header.frame_id = self.frame_id
-        msg.header.stamp = time_msg(stamp)
+        msg.header.stamp = time_msg(stamp if self.stamp_mode == 'setpoint' else 0)
+        given = dict(zip(POINT_FIELDS, (positions, velocities, accelerations, efforts)))
         for j in range(self.points):
-            msg.points.append(JointTrajectoryPoint(
-                positions=positions[j].tolist(), velocities=velocities[j].tolist(),
-                accelerations=accelerations[j].tolist(), effort=efforts[j].tolist(),
-                time_from_start=duration(self._time_ns(j))))
+            point = JointTrajectoryPoint(time_from_start=duration(self._time_ns(j)))
+            for name in self.fields:
+                setattr(point, name, given[name][j].tolist())
+            msg.points.append(point)
         return msg
 
     def verify(self) -> None:
@@ -220,8 +335,9 @@ class TrajectoryTemplate:
               and tuple(msg.joint_names) == self.joint_names
               and len(msg.points) == self.points)
         for j, point in enumerate(msg.points if ok else []):
-            got = [point.positions, point.velocities, point.accelerations, point.effort]
-            ok &= all(np.array_equal(np.asarray(g), a[0, j]) for g, a in zip(got, arrays))
+            for name, array in zip(POINT_FIELDS, arrays):
+                expected = array[0, j] if name in self.fields else np.zeros(0)
+                ok &= np.array_equal(np.asarray(getattr(point, name)), expected)
             ns = point.time_from_start.sec * _NS + point.time_from_start.nanosec
             ok &= ns == self._time_ns(j)
         if not ok:
@@ -279,11 +395,13 @@ def zmp_points(zmp: np.ndarray) -> np.ndarray:
 def gait_trajectory(template: TrajectoryTemplate, positions: np.ndarray,
                     velocities: np.ndarray, accelerations: np.ndarray, efforts: np.ndarray,
                     stamp: int) -> bytes:
-    """One serialized JointTrajectory of a whole sampled cycle (arrays (points, 6))."""
-    data = bytearray(template.build(positions[None], velocities[None], accelerations[None],
-                                    efforts[None])[0].tobytes())
-    set_stamp(data, stamp)
-    return bytes(data)
+    """One serialized JointTrajectory of a whole sampled cycle (arrays (points, 6)).
+
+    ``stamp`` [ns] is the time of the first point (the template's stamp mode applies).
+    """
+    block = template.build(positions[None], velocities[None], accelerations[None],
+                           efforts[None])
+    return template.stamped(block, np.array([stamp], dtype=np.int64))[0].tobytes()
 
 
 def _format(value: object) -> str:
