@@ -27,6 +27,7 @@ THIRD_PARTY = {
     'pinocchio': (None, 'pin'),
     'dask': (None, 'dask'),
     'distributed': (None, 'distributed'),
+    'numba': (None, 'numba'),
 }
 # ROS packages that have no wheel, so are missing from the ament index here.
 KNOWN_ROS = {'rclpy', 'ament_index_python', 'launch', 'launch_ros', 'rosbag2_py',
@@ -83,8 +84,17 @@ def _is_ros(name: str, ament: set) -> bool:
 def _code_files(core_only: bool = False) -> list:
     files = sorted((REPO / PACKAGE).rglob('*.py'))
     if core_only:
-        files = [f for f in files if f.parent == REPO / PACKAGE]
-    return files
+        return [f for f in files if f.parent == REPO / PACKAGE]
+    return files + sorted((REPO / 'launch').glob('*.py'))
+
+
+def _exec_depend_key(name: str, ament: set) -> object:
+    """The package.xml key of an imported top-level module (None: not an exec_depend).
+
+    A ROS Python package's module has the package's name (rclpy, launch_ros, *_msgs);
+    other modules map to their rosdep key through THIRD_PARTY (numpy -> python3-numpy).
+    """
+    return name if _is_ros(name, ament) else THIRD_PARTY.get(name, (None, None))[0]
 
 
 def _requirement_name(requirement: str) -> str:
@@ -115,16 +125,25 @@ def test_entry_points(distribution) -> None:
 
 
 def test_ros_imports_are_exec_depends(package) -> None:
-    """Every ROS package the code imports is an exec_depend of package.xml."""
+    """Every package biped_gait/ and launch/ import is an exec_depend of package.xml."""
     depends = {d.name for d in package.exec_depends}
     ament = _ament_packages()
     missing = {}
     for path in _code_files():
-        for name in _imports(path):
-            key = name if _is_ros(name, ament) else THIRD_PARTY.get(name, (None, None))[0]
+        for name in _imports(path) - {PACKAGE}:
+            key = _exec_depend_key(name, ament)
             if key is not None and key not in depends:
                 missing.setdefault(key, []).append(str(path.relative_to(REPO)))
     assert not missing, f'add <exec_depend> to package.xml for: {missing}'
+
+
+def test_every_exec_depend_is_imported(package) -> None:
+    """No stale exec_depend: each one is imported by biped_gait/ or launch/."""
+    ament = _ament_packages()
+    imported = {_exec_depend_key(name, ament) for path in _code_files()
+                for name in _imports(path) - {PACKAGE}}
+    stale = {d.name for d in package.exec_depends} - imported
+    assert not stale, f'exec_depend without an import: {sorted(stale)}'
 
 
 def test_third_party_imports_are_requirements(distribution) -> None:
@@ -199,7 +218,8 @@ def test_colcon_build_installs_executables(colcon_install: Path) -> None:
 def test_colcon_build_installs_data(colcon_install: Path) -> None:
     """package.xml, config/*.yaml and the URDF are installed under share/biped_gait."""
     share = colcon_install / PACKAGE / 'share' / PACKAGE
-    for name in ('package.xml', 'config/gait.yaml', 'config/robot.yaml', 'urdf/biped.urdf'):
+    for name in ('package.xml', 'config/gait.yaml', 'config/robot.yaml',
+                 'config/ros2_controllers.yaml', 'urdf/biped.urdf'):
         assert (share / name).is_file(), name
 
 
