@@ -40,6 +40,7 @@ from typing import Optional, Tuple, Union
 import numpy as np
 
 from biped_gait.dynamics import Dynamics
+from biped_gait.fast import kernels, model_vector
 from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions, SupportLeg,
                                swing_ankle_index)
 from biped_gait.kinematics import swing_tip_jacobian
@@ -49,6 +50,8 @@ ArrayLike = Union[float, np.ndarray]
 
 #: Indices in JOINT_NAMES of the hips and knees (the joints acting in double support).
 _HIP_KNEE = (0, 1, 3, 4)
+_ZERO6 = np.zeros(6)
+_ZERO6.setflags(write=False)
 
 #: theta = ANGLES[stance] @ q (5x6): absolute angles of joint positions, torso pitch 0
 #: (:func:`~biped_gait.joints.absolute_angles`, linear in q; rates and accelerations alike).
@@ -141,6 +144,18 @@ class Setpoint:
         return self
 
     @classmethod
+    def _trusted(cls, positions: np.ndarray, velocities: np.ndarray, accelerations: np.ndarray,
+                 efforts: Optional[np.ndarray], planned: bool) -> 'Setpoint':
+        """As :meth:`make` for arrays that are already read-only (views of one block)."""
+        self = object.__new__(cls)
+        object.__setattr__(self, 'positions', positions)
+        object.__setattr__(self, 'velocities', velocities)
+        object.__setattr__(self, 'accelerations', accelerations)
+        object.__setattr__(self, 'efforts', efforts)
+        object.__setattr__(self, 'planned', planned)
+        return self
+
+    @classmethod
     def hold(cls, positions: np.ndarray) -> 'Setpoint':
         """Hold ``positions`` at rest; feedforward = the model's static torques."""
         zero = np.zeros(6)
@@ -150,15 +165,24 @@ class Setpoint:
 class TrackingController:
     """Feedforward + mass-matrix-scaled PD on absolute angles (module docstring).
 
+    The control law runs in a compiled kernel (:mod:`biped_gait.sim_kernels`) when
+    numba is available; :meth:`reference_torques` is the numpy implementation it is
+    tested against.
+
     Args:
         robot: the robot model (D, H, G of (A1)).
         gains: gains and torque limits.
+        fast: None = the compiled kernel when available, True = required, False =
+            the numpy reference (:func:`biped_gait.fast.kernels`).
     """
 
-    def __init__(self, robot: RobotModel, gains: ControllerGains = ControllerGains()) -> None:
+    def __init__(self, robot: RobotModel, gains: ControllerGains = ControllerGains(),
+                 fast: Optional[bool] = None) -> None:
         self.robot = robot
         self.gains = gains
         self.dynamics = Dynamics(robot)
+        self._kern = kernels(fast)
+        self._model = model_vector(robot) if self._kern is not None else None
         self._single = {}
         self._b = {}
         for leg in SupportLeg:
@@ -169,6 +193,13 @@ class TrackingController:
             p.setflags(write=False)
             self._single[leg] = p
             self._b[leg] = actuation_matrix(leg, double_support=True)
+        if self._kern is not None:          # compile (or load) now, not at the first call
+            hold = Setpoint.hold(np.zeros(6))
+            theta = np.array([0.3, 0.2, 0.0, -0.2, -0.3])
+            for double in (False, True):
+                self.torques(theta, np.zeros(5), SupportLeg.LEFT, double, hold,
+                             Setpoint.make(np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6)))
+                self.torques(theta, np.zeros(5), SupportLeg.LEFT, double, hold)
 
     def force_map(self, theta: np.ndarray, stance: SupportLeg,
                   double_support: bool) -> np.ndarray:
@@ -213,6 +244,29 @@ class TrackingController:
                 double_support: bool, setpoint: Setpoint,
                 feedforward: Optional[Setpoint] = None) -> np.ndarray:
         """Joint torques tau (6,) [N m] of the control law, clipped to the limits.
+
+        Arguments as :meth:`reference_torques`; computed by the compiled kernel when
+        it is available.
+        """
+        if self._kern is None:
+            return self.reference_torques(theta, dtheta, stance, double_support, setpoint,
+                                          feedforward)
+        ff = setpoint if feedforward is None else feedforward
+        effort = ff.efforts
+        g = self.gains
+        tau = np.empty(6)
+        self._kern.controller(
+            self._model, np.asarray(theta, dtype=float), np.asarray(dtheta, dtype=float),
+            ANGLES[stance], setpoint.positions, setpoint.velocities, ff.positions,
+            ff.velocities, ff.accelerations, _ZERO6 if effort is None else effort,
+            effort is not None, g.kp, g.kd, g.torque_limit, bool(double_support),
+            self._single[stance], self._b[stance], tau)
+        return tau
+
+    def reference_torques(self, theta: np.ndarray, dtheta: np.ndarray, stance: SupportLeg,
+                          double_support: bool, setpoint: Setpoint,
+                          feedforward: Optional[Setpoint] = None) -> np.ndarray:
+        """Joint torques tau (6,) [N m] of the control law (numpy reference), clipped.
 
         Args:
             theta: measured absolute angles (5,) [rad], ``stance`` labelling.
@@ -265,6 +319,8 @@ class SetpointTrack:
         positions, velocities, accelerations: (N, 6) [rad, rad/s, rad/s^2].
         efforts: (N, 6) [N m], or None (the model computes the feedforward).
         hold_time_constant: T [s] of the hold after the last point.
+        fast: interpolate in the compiled kernel (None: when numba is available,
+            False: the numpy code, see :func:`biped_gait.fast.kernels`).
     """
 
     def __init__(self, times: Optional[np.ndarray] = None,
@@ -272,13 +328,17 @@ class SetpointTrack:
                  velocities: Optional[np.ndarray] = None,
                  accelerations: Optional[np.ndarray] = None,
                  efforts: Optional[np.ndarray] = None,
-                 hold_time_constant: float = 0.05) -> None:
+                 hold_time_constant: float = 0.05, fast: Optional[bool] = None) -> None:
         if not hold_time_constant > 0:
             raise ValueError(f'{hold_time_constant=} must be > 0 s')
         self.hold_time_constant = float(hold_time_constant)
+        self._kern = kernels(fast)
         self._lo = self._hi = 0
         self._allocate(1024)
         self._has_effort = efforts is not None
+        if self._kern is not None:          # compile (or load) now, not at the first call
+            self._kern.hermite(self._t, self._q, self._v, self._a, self._e, 0, 0, False, 0.0,
+                               np.empty((4, 6)))
         if times is not None and len(times):
             n = len(times)
             zeros = np.zeros((n, 6))
@@ -382,6 +442,14 @@ class SetpointTrack:
         lo, hi = self._lo, self._hi
         if hi == lo:
             raise ValueError('no setpoints')
+        kern = self._kern
+        if kern is not None:                 # the interpolation below, compiled
+            out = np.empty((4, 6))
+            if kern.hermite(self._t, self._q, self._v, self._a, self._e, lo, hi,
+                            self._has_effort, float(t), out) == 0:
+                out.setflags(write=False)
+                return Setpoint._trusted(out[0], out[1], out[2],
+                                         out[3] if self._has_effort else None, True)
         i = lo + int(self._t[lo:hi].searchsorted(t, side='right')) - 1
         if i < lo:
             return Setpoint.make(self._q[lo].copy(), self._v[lo].copy(), self._a[lo].copy(),

@@ -51,6 +51,17 @@ Events (:class:`EventKind`), checked at every integrator step:
 Contact changes that repeat without time advancing (more than 8 in a row) raise
 :class:`~biped_gait.exceptions.SimulationError` rather than loop. Joint limits are
 not modelled (the URDF's are generous bounds).
+
+**Two implementations, one behaviour.** The numpy code of this module is the
+reference. With numba installed (:mod:`biped_gait.fast`), the same steps run in
+compiled kernels (:mod:`biped_gait.sim_kernels`): the controller, and every
+integrator step on which nothing happens (no event, no change of a slip flag, no
+touchdown crossing or tolerance-rule candidate, no fall) - all the steps of a
+control period in one call. At the start of any other step the kernel hands the
+step back to the reference code above, which handles it as it always does. Both
+paths give the same walk to round-off (the tests hold them to 1e-10 per
+evaluation and 1e-9 s per touchdown over a walk). ``fast=False`` forces the
+reference.
 """
 
 from dataclasses import dataclass, field
@@ -64,6 +75,7 @@ from scipy.linalg.lapack import dposv as _dposv
 from biped_gait.controller import ANGLES, ControllerGains, Setpoint, TrackingController
 from biped_gait.dynamics import Dynamics
 from biped_gait.exceptions import SimulationError
+from biped_gait.fast import kernels, model_vector
 from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions, SELECTION,
                                stance_ankle_index, SupportLeg, swing_ankle_index)
 from biped_gait.robot import RobotModel
@@ -94,6 +106,7 @@ class EventKind(enum.Enum):
     FALL = 'fall'
     STREAM_LOST = 'stream_lost'
     STREAM_RESUMED = 'stream_resumed'
+    OVERRUN = 'overrun'             # wall-clock mode: too far behind the stream (stopped)
 
 
 @dataclass(frozen=True)
@@ -221,16 +234,24 @@ class HybridSimulator:
         robot: the robot model.
         controller: the tracking controller (default gains if None).
         config: integrator, contact and fall settings.
+        fast: use the compiled kernels (module docstring): None = when numba is
+            available, True = required (RuntimeError without numba), False = the
+            numpy reference only.
 
     Attributes:
         steps: RK4 steps taken so far.
+        fast: whether the compiled kernels run.
     """
 
     def __init__(self, robot: RobotModel, controller: Optional[TrackingController] = None,
-                 config: SimulatorConfig = SimulatorConfig()) -> None:
+                 config: SimulatorConfig = SimulatorConfig(),
+                 fast: Optional[bool] = None) -> None:
         self.robot = robot
         self.config = config
-        self.controller = controller or TrackingController(robot, ControllerGains())
+        self._kern = kernels(fast)
+        self.fast = self._kern is not None
+        self.controller = controller or TrackingController(robot, ControllerGains(),
+                                                           fast=self.fast)
         self.dynamics = Dynamics(robot)
         k = robot.com_coefficients()
         self._m = np.array(k.T @ np.diag(robot.mass) @ k)
@@ -243,7 +264,37 @@ class HybridSimulator:
         self._b = {(leg, mode): actuation_matrix(leg, mode == ContactMode.DOUBLE)
                    for leg in SupportLeg for mode in ContactMode}
         self.steps = 0
+        if self._kern is not None:
+            self._setup_fast()
         self.reset(np.zeros(5), np.zeros(5), SupportLeg.LEFT)
+
+    def _setup_fast(self) -> None:
+        """Bind the compiled kernels (and compile or load them now, not mid-walk)."""
+        kern, c = self._kern, self.config
+        self._model = model_vector(self.robot)
+        self._config_vector = np.array([
+            c.slip_min_load * self._mg, c.friction_coefficient, c.plan_contact_height,
+            c.fall_hip_height, c.fall_torso_tilt, c.contact_tolerance, _GRAZE,
+            c.integrator_step])
+        self._no_setpoints = (np.zeros((0, 6)), np.zeros(0, dtype=np.int8))
+        self._accel = self._accel_fast
+        self._rk4 = self._rk4_fast
+        self._project = self._project_fast
+        self._forces_buffer = np.zeros(4)
+        self._slip_flags = np.zeros(2, dtype=np.int8)
+        # One call of each kernel with the argument types of the walk.
+        th = np.array([0.3, 0.2, 0.0, -0.2, -0.3])
+        zero = np.zeros(5)
+        for double in (False, True):
+            self._accel_fast(th, zero, zero, double)
+            self._rk4_fast(th, zero, zero, 1e-4, double)
+        self._impact(th, zero)
+        self._project_fast_state(th.copy(), zero.copy(), 0.1)
+        qs = np.zeros((1, 6))
+        kern.run_steps(self._model, self._config_vector, th.copy(), zero.copy(), zero, True,
+                       0.0, 0.0, qs, np.zeros(1, dtype=np.int8), ANGLES[SupportLeg.LEFT],
+                       self._slip_flags, 0.0, self._forces_buffer)
+        self.steps = 0
 
     # -- state ---------------------------------------------------------------------
     def reset(self, theta: np.ndarray, dtheta: np.ndarray, stance: SupportLeg,
@@ -300,6 +351,46 @@ class HybridSimulator:
         return float(self._k @ np.cos(ANGLES[self.stance] @ setpoint.positions))
 
     # -- dynamics ------------------------------------------------------------------
+    def _accel_fast(self, theta: np.ndarray, dtheta: np.ndarray, tgen: np.ndarray,
+                    double: bool) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+        """:meth:`_accel` by the compiled kernel."""
+        acc, lam = np.empty(5), np.empty(2)
+        if not self._kern.forward(self._model, theta, dtheta, tgen, double, acc, lam):
+            raise SimulationError(self.time, 'mass matrix not positive definite')
+        return acc, (lam if double else None)
+
+    def _rk4_fast(self, theta: np.ndarray, dtheta: np.ndarray, tgen: np.ndarray, h: float,
+                  double: bool, a1: Optional[np.ndarray] = None
+                  ) -> Tuple[np.ndarray, np.ndarray]:
+        """:meth:`_rk4` by the compiled kernel."""
+        th, w = np.empty(5), np.empty(5)
+        have = a1 is not None
+        if not self._kern.rk4(self._model, theta, dtheta, tgen, h, double,
+                              a1 if have else np.empty(5), have, th, w):
+            raise SimulationError(self.time, 'mass matrix not positive definite')
+        self.steps += 1
+        return th, w
+
+    def _project_fast_state(self, theta: np.ndarray, dtheta: np.ndarray,
+                            front_dx: float) -> None:
+        if not self._kern.project(self._model, theta, dtheta, front_dx):
+            raise SimulationError(self.time, 'mass matrix not positive definite')
+
+    def _project_fast(self) -> None:
+        """:meth:`_project` by the compiled kernel."""
+        theta, dtheta = self.theta.copy(), self.dtheta.copy()
+        self._project_fast_state(theta, dtheta, self.front_x - self.stance_x)
+        self.theta, self.dtheta = theta, dtheta
+
+    def _impact(self, theta: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
+        """theta'+ of the impact (A3) (the kernel's, or :meth:`Dynamics.impact`)."""
+        if self._kern is None:
+            return self.dynamics.impact(theta, dtheta)
+        out = np.empty(5)
+        if not self._kern.impact(self._model, theta, dtheta, out):
+            raise SimulationError(self.time, 'mass matrix not positive definite')
+        return out
+
     def _accel(self, theta: np.ndarray, dtheta: np.ndarray, tgen: np.ndarray,
                double: bool) -> Tuple[np.ndarray, Optional[np.ndarray]]:
         """Accelerations theta'' of (A1)/(A2) and the front-tip ground force (DS) [N]."""
@@ -418,6 +509,7 @@ class HybridSimulator:
         if self.fallen:
             self.time += duration
             return events
+        torque_given = torque
         if torque is None:
             setpoint = setpoints(self.time)
             mid = setpoints(self.time + 0.5 * duration) \
@@ -426,6 +518,14 @@ class HybridSimulator:
                                              self.mode == ContactMode.DOUBLE, setpoint, mid)
         self.torque = np.asarray(torque, dtype=float)
         end = self.time + duration
+        if self._kern is not None:
+            known = {} if torque_given is not None else {self.time: setpoint}
+            if torque_given is None and self.config.feedforward_midpoint:
+                known[self.time + 0.5 * duration] = mid
+            self._advance_fast(setpoints, end, events, known)
+            if self.fallen:
+                self.time = end
+            return events
         stalled = 0
         while end - self.time > 1e-12 and not self.fallen:
             h = min(self.config.integrator_step, end - self.time)
@@ -439,6 +539,57 @@ class HybridSimulator:
         if self.fallen:
             self.time = end
         return events
+
+    def _advance_fast(self, setpoints: SetpointSource, end: float, events: List[SimEvent],
+                      known: Dict[float, Setpoint]) -> None:
+        """The loop of :meth:`advance` with the plain steps in the compiled kernel."""
+        kern, step = self._kern, self.config.integrator_step
+        stalled = 0
+        while end - self.time > 1e-12 and not self.fallen:
+            double = self.mode == ContactMode.DOUBLE
+            tgen = self._b[self.stance, self.mode] @ self.torque
+            qs, planned = self._no_setpoints
+            if double:                      # the plan rule needs the setpoint at each step
+                starts = []
+                t = self.time
+                while end - t > 1e-12:
+                    h = min(step, end - t)
+                    if end - t - h < 1e-9:
+                        h = end - t
+                    starts.append(t)
+                    t = t + h
+                qs = np.empty((len(starts), 6))
+                planned = np.empty(len(starts), dtype=np.int8)
+                for i, t in enumerate(starts):
+                    sp = known.get(t)
+                    if sp is None:
+                        sp = setpoints(t)
+                    qs[i] = sp.positions
+                    planned[i] = sp.planned
+            flags = self._slip_flags
+            flags[0] = self._slipping[_side(self.stance)]
+            flags[1] = self._slipping[_side(self.stance.other)]
+            theta, dtheta = self.theta.copy(), self.dtheta.copy()
+            status, time, taken = kern.run_steps(
+                self._model, self._config_vector, theta, dtheta, tgen, double, self.time, end,
+                qs, planned, ANGLES[self.stance], flags, self.front_x - self.stance_x,
+                self._forces_buffer)
+            self.theta, self.dtheta, self.time = theta, dtheta, time
+            self.steps += taken
+            if taken:
+                stalled = 0
+                f = self._forces_buffer
+                self._forces = (f[:2].copy(), f[2:].copy() if double else np.zeros(2))
+            if status == kern.DONE:
+                return
+            h = min(step, end - self.time)  # the reference takes this step
+            if end - self.time - h < 1e-9:
+                h = end - self.time
+            before = self.time
+            self._substep(h, setpoints, events)
+            stalled = stalled + 1 if self.time <= before else 0
+            if stalled > 8:
+                raise SimulationError(self.time, 'contact events repeat without progress')
 
     def _substep(self, h: float, setpoints: SetpointSource, events: List[SimEvent]) -> None:
         """One integrator step (or up to a touchdown inside it)."""
@@ -512,7 +663,7 @@ class HybridSimulator:
             return
         c, s = np.cos(self.theta), np.sin(self.theta)
         tip_v = np.array([self._k * c, -self._k * s]) @ self.dtheta
-        after = self.dynamics.impact(self.theta, self.dtheta)
+        after = self._impact(self.theta, self.dtheta)
         jump = after - self.dtheta
         self.dtheta = after
         self.mode = ContactMode.DOUBLE
