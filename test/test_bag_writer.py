@@ -2,33 +2,42 @@
 
 import array
 import dataclasses
+import gc
+import os
 from pathlib import Path
 import re
 import shutil
-import time
+import signal
+import subprocess
+import sys
 import types
 from typing import Any, Dict, List, Tuple
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcap.reader import make_reader
+from mcap.records import ChunkIndex
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Reader as Rosbag2Reader
+from rosbags.typesys import get_typestore, Stores
 from std_msgs.msg import Header, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 import yaml
 
-from biped_gait.bag import (BagWriter, Compression, encode_tf, full_definition,
+from biped_gait.bag import (bag_files, BagWriter, Compression, encode_tf, full_definition,
                             iter_flushed_messages, qos_profile, qos_profiles_yaml, TF_TYPE)
+from biped_gait.bag import writer as writer_module
 from biped_gait.bag.msgdefs import dependencies, nested_types, PRIMITIVE_TYPES, SEPARATOR
 from biped_gait.bag.writer import normalize_qos_profiles
 from biped_gait.exceptions import BagError
 
 T0 = 1_700_000_000_000_000_000  # [ns since the epoch]
 N = 200                          # messages per topic
+REPO = Path(__file__).resolve().parent.parent
 JOINTS = ['left_hip', 'left_knee', 'left_ankle', 'right_hip', 'right_knee', 'right_ankle']
 
 
@@ -402,18 +411,39 @@ def test_unwritable_path_raises_at_construction(tmp_path: Path) -> None:
         BagWriter(tmp_path / 'x', flush_period_s=0)
 
 
-def test_flush_period_makes_the_file_readable_without_finish(tmp_path: Path) -> None:
+class FakeClock:
+    """A monotonic clock [s] that moves only when told to (replaces the writer's)."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        """The current time [s]."""
+        return self.now
+
+
+@pytest.fixture
+def clock(monkeypatch: pytest.MonkeyPatch) -> FakeClock:
+    """The writer's flush-deadline clock, under the test's control."""
+    fake = FakeClock()
+    monkeypatch.setattr(writer_module, '_monotonic', fake)
+    return fake
+
+
+def test_flush_period_makes_the_file_readable_without_finish(tmp_path: Path,
+                                                             clock: FakeClock) -> None:
     """After flush_period_s, the chunk is on disk: a copy of the unfinished file reads back."""
-    writer = BagWriter(tmp_path / 'bag', flush_period_s=0.2)
+    writer = BagWriter(tmp_path / 'bag', flush_period_s=0.25)
     writer.start()
     writer.add_topic('/chatter', 'std_msgs/msg/String')
     for i in range(50):
         writer.write('/chatter', serialize_message(String(data=f'{i}')), T0 + i)
-    assert not writer.flush_if_due()  # the open chunk is younger than 0.2 s
+    clock.now += 0.1875  # binary fractions: exact sums
+    assert not writer.flush_if_due()  # the open chunk is younger than 0.25 s
     copy = tmp_path / 'crashed.mcap'
     shutil.copy(writer.mcap_path, copy)
     assert sum(1 for _ in iter_flushed_messages(copy)) == 0
-    time.sleep(0.25)
+    clock.now += 0.0625
     assert writer.flush_if_due()
     shutil.copy(writer.mcap_path, copy)
     messages = [m for _, _, m in iter_flushed_messages(copy)]
@@ -448,15 +478,277 @@ def test_qos_profiles_normalise() -> None:
         normalize_qos_profiles([{'reliability': 'sometimes'}])
 
 
-def test_metadata_between_messages_keeps_the_flush_deadline(tmp_path: Path) -> None:
+def test_metadata_between_messages_keeps_the_flush_deadline(
+        tmp_path: Path, clock: FakeClock) -> None:
     """A metadata record written while a chunk is open does not reset the chunk's age."""
-    writer = BagWriter(tmp_path / 'bag', flush_period_s=0.2)
+    writer = BagWriter(tmp_path / 'bag', flush_period_s=0.25)
     writer.start()
     writer.add_topic('/chatter', 'std_msgs/msg/String')
     writer.write('/chatter', serialize_message(String(data='a')), T0)
+    clock.now += 0.125  # binary fractions: exact sums
     writer.add_metadata('note', {'k': 'v'})
     writer.write('/chatter', serialize_message(String(data='b')), T0 + 1)
-    time.sleep(0.25)
+    clock.now += 0.125  # 0.25 s after the first message, 0.125 s after the metadata
     assert writer.flush_if_due()
     assert [m.log_time for _, _, m in iter_flushed_messages(writer.mcap_path)] == [T0, T0 + 1]
     writer.finish()
+
+
+# --- splitting ---------------------------------------------------------------------------------
+
+SPLIT_SIZE = 16 * 1024    # max_bag_size of the split fixture [bytes]
+SPLIT_CHUNK = 8 * 1024    # its chunk size [bytes]
+SPLIT_N = 600             # messages per topic
+
+
+def _info(bag: Path) -> Dict[str, Any]:
+    return yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+
+
+@pytest.fixture(scope='module')
+def split(tmp_path_factory: pytest.TempPathFactory) -> Dict[str, Any]:
+    """A bag split by size into several files; metadata and an attachment before and during."""
+    root = tmp_path_factory.mktemp('split')
+    sent: Dict[str, List[Tuple[int, Any]]] = {topic: [] for topic in TOPICS}
+    splits: List[Tuple[Path, Path]] = []
+    writer = BagWriter(root / 'bag', chunk_size=SPLIT_CHUNK, max_bag_size=SPLIT_SIZE,
+                       max_bag_duration=0, on_split=lambda a, b: splits.append((a, b)))
+    added = False
+    with writer:
+        for topic, (type_name, _) in TOPICS.items():
+            writer.add_topic(topic, type_name, [qos_profile(depth=10)])
+        writer.add_metadata('gait', {'step_length': '0.4'})
+        writer.add_attachment('robot.yaml', b'links: 5\n', 'application/yaml', log_time_ns=T0)
+        for i in range(SPLIT_N):
+            for k, (topic, (_, make)) in enumerate(TOPICS.items()):
+                message = make(i)
+                log_time = T0 + 1_000_000 * i + k
+                writer.write(topic, serialize_message(message), log_time)
+                sent[topic].append((log_time, _plain(message)))
+            if len(writer.mcap_paths) == 2 and not added:
+                writer.add_metadata('later', {'i': str(i)})
+                added = True
+    return {'writer': writer, 'sent': sent, 'splits': splits}
+
+
+def test_split_bag_has_at_least_three_files_listed_in_metadata(split: Dict) -> None:
+    """metadata.yaml lists every .mcap of the directory, in order, as relative_file_paths."""
+    writer = split['writer']
+    info = _info(writer.path)
+    names = [f'bag_{n}.mcap' for n in range(len(info['files']))]
+    assert len(names) >= 3
+    assert info['relative_file_paths'] == [f['path'] for f in info['files']] == names
+    assert sorted(p.name for p in writer.path.glob('*.mcap')) == sorted(names)
+    assert writer.mcap_paths == [writer.path / n for n in names] == bag_files(writer.path)
+
+
+def test_split_bag_reads_back_with_the_rosbags_directory_reader(split: Dict) -> None:
+    """The rosbags rosbag2 Reader on the directory gets every message once, in order."""
+    writer, sent = split['writer'], split['sent']
+    store = get_typestore(Stores.ROS2_JAZZY)
+    got: Dict[str, List[Tuple[int, Any]]] = {topic: [] for topic in sent}
+    with Rosbag2Reader(writer.path) as reader:
+        assert reader.message_count == _info(writer.path)['message_count'] == 3 * SPLIT_N
+        assert reader.start_time == _info(writer.path)['starting_time'][
+            'nanoseconds_since_epoch']
+        for connection, timestamp, raw in reader.messages():
+            got[connection.topic].append(
+                (timestamp, _plain(store.deserialize_cdr(raw, connection.msgtype))))
+    for topic in sent:
+        assert got[topic] == [(t, m) for t, m in sent[topic]], topic
+
+
+def test_split_files_read_one_by_one_with_mcap_match_metadata(split: Dict) -> None:
+    """Each file is a complete MCAP; its statistics are its metadata.yaml entry; none is lost."""
+    writer, sent = split['writer'], split['sent']
+    info = _info(writer.path)
+    got: Dict[str, List[Tuple[int, Any]]] = {topic: [] for topic in sent}
+    for entry in info['files']:
+        with open(writer.path / entry['path'], 'rb') as file:
+            reader = make_reader(file, decoder_factories=[DecoderFactory()])
+            stats = reader.get_summary().statistics
+            for _, channel, message, decoded in reader.iter_decoded_messages(
+                    log_time_order=False):
+                got[channel.topic].append((message.log_time, _plain(decoded)))
+        assert entry['message_count'] == stats.message_count > 0
+        assert entry['starting_time']['nanoseconds_since_epoch'] == stats.message_start_time
+        assert entry['duration']['nanoseconds'] == (stats.message_end_time
+                                                    - stats.message_start_time)
+    assert sum(f['message_count'] for f in info['files']) == info['message_count']
+    assert {t['topic_metadata']['name']: t['message_count']
+            for t in info['topics_with_message_count']} == {t: SPLIT_N for t in sent}
+    for topic in sent:
+        assert got[topic] == sent[topic], topic
+    first = min(f['starting_time']['nanoseconds_since_epoch'] for f in info['files'])
+    assert info['starting_time']['nanoseconds_since_epoch'] == first == \
+        sent['/joint_trajectory'][0][0]
+
+
+def test_split_files_are_self_contained(split: Dict) -> None:
+    """Every file has all schemas and channels (same ids), and the metadata added so far."""
+    writer = split['writer']
+    names = _info(writer.path)['relative_file_paths']
+    channels = []
+    for n, name in enumerate(names):
+        with open(writer.path / name, 'rb') as file:
+            reader = make_reader(file)
+            summary = reader.get_summary()
+            metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+            attachments = [(a.name, a.data) for a in reader.iter_attachments()]
+        channels.append({c.id: (c.topic, summary.schemas[c.schema_id].name)
+                         for c in summary.channels.values()})
+        assert metadata['gait'] == {'step_length': '0.4'}
+        assert attachments == [('robot.yaml', b'links: 5\n')]
+        embedded = yaml.safe_load(metadata['rosbag2']['serialized_metadata'])
+        assert embedded['relative_file_paths'] == names[:n + 1]
+    assert all(c == channels[0] for c in channels)
+    assert sorted(t for t, _ in channels[0].values()) == sorted(TOPICS)
+    # 'later' was added while the second file was written: there and in every later one.
+    later = []
+    for name in names:
+        with open(writer.path / name, 'rb') as file:
+            later.append('later' in {m.name for m in make_reader(file).iter_metadata()})
+    assert later == [False] + [True] * (len(names) - 1)
+
+
+def test_split_by_size_follows_the_limit(split: Dict) -> None:
+    """Every file but the last reached max_bag_size; none exceeds it by more than a chunk."""
+    writer = split['writer']
+    sizes = [p.stat().st_size for p in writer.mcap_paths]
+    assert all(size >= SPLIT_SIZE for size in sizes[:-1])
+    summary_allowance = 16 * 1024  # summary, footer, metadata and attachment records
+    assert all(size <= SPLIT_SIZE + SPLIT_CHUNK + summary_allowance for size in sizes)
+
+
+def test_on_split_reports_each_split(split: Dict) -> None:
+    """on_split is called once per split with the finished file and the next one."""
+    paths = split['writer'].mcap_paths
+    assert split['splits'] == list(zip(paths, paths[1:]))
+
+
+def test_split_by_duration_follows_rosbag2s_rule(tmp_path: Path) -> None:
+    """A file ends before the first message more than max_bag_duration after its first one."""
+    writer = BagWriter(tmp_path / 'bag', max_bag_duration=0.25, max_bag_size=0)
+    period = 1_000_000  # [ns]
+    with writer:
+        writer.add_topic('/chatter', 'std_msgs/msg/String')
+        for i in range(1000):
+            writer.write('/chatter', serialize_message(String(data=str(i))), T0 + i * period)
+    spans = []
+    for path in writer.mcap_paths:
+        with open(path, 'rb') as file:
+            spans.append([m.log_time for _, _, m in make_reader(file).iter_messages()])
+    assert [t for span in spans for t in span] == [T0 + i * period for i in range(1000)]
+    limit = 250_000_000
+    for span, following in zip(spans, spans[1:]):
+        assert span[-1] - span[0] <= limit < following[0] - span[0]
+    assert spans[-1][-1] - spans[-1][0] <= limit
+
+
+def test_no_split_when_both_limits_are_zero(tmp_path: Path) -> None:
+    """max_bag_duration = max_bag_size = 0 keeps one file, however long and large."""
+    writer = BagWriter(tmp_path / 'bag', chunk_size=4096, max_bag_duration=0, max_bag_size=0)
+    with writer:
+        writer.add_topic('/chatter', 'std_msgs/msg/String')
+        for i in range(3000):
+            writer.write('/chatter', serialize_message(String(data='x' * 100)),
+                         T0 + i * 10 ** 9)  # 50 min of log time
+    assert [p.name for p in writer.mcap_paths] == ['bag_0.mcap']
+    with open(writer.mcap_path, 'rb') as file:
+        stats = make_reader(file).get_summary().statistics
+    assert stats.message_count == 3000 and stats.chunk_count > 10
+
+
+@pytest.mark.parametrize('option, value', [
+    ('max_bag_size', -1), ('max_bag_size', 1.5), ('max_bag_size', True),
+    ('max_bag_duration', -0.5), ('max_bag_duration', float('nan')),
+    ('max_bag_duration', float('inf'))])
+def test_invalid_split_limits_raise(tmp_path: Path, option: str, value: Any) -> None:
+    """A negative, non-finite or wrongly typed split limit is a ValueError naming it."""
+    with pytest.raises(ValueError, match=f'{option}=.*>= 0'):
+        BagWriter(tmp_path / 'bag', **{option: value})
+    assert not (tmp_path / 'bag').exists()
+
+
+def test_writer_keeps_the_chunk_indexes_of_one_file_only(tmp_path: Path) -> None:
+    """The summary indexes of finished files are released (memory stays flat when splitting)."""
+    writer = BagWriter(tmp_path / 'bag', compression=Compression.NONE, chunk_size=1024,
+                       max_bag_size=16 * 1024, max_bag_duration=0)
+    data = serialize_message(String(data='x' * 200))
+    live = []
+    gc.collect()
+    before = sum(isinstance(o, ChunkIndex) for o in gc.get_objects())  # other tests' readers
+    with writer:
+        writer.add_topic('/chatter', 'std_msgs/msg/String')
+        for i in range(4000):
+            writer.write('/chatter', data, T0 + i)
+            if i % 500 == 499:
+                gc.collect()
+                live.append(sum(isinstance(o, ChunkIndex) for o in gc.get_objects()) - before)
+    files = len(writer.mcap_paths)
+    chunks = []
+    for path in writer.mcap_paths:
+        with open(path, 'rb') as file:
+            chunks.append(len(make_reader(file).get_summary().chunk_indexes))
+    assert files >= 10
+    assert max(live) <= max(chunks) < sum(chunks) / 5
+
+
+def test_bag_files_orders_a_crashed_bag_numerically(tmp_path: Path) -> None:
+    """Without metadata.yaml, bag_files sorts <name>_<N>.mcap by N (_10 after _9)."""
+    bag = tmp_path / 'crashed'
+    bag.mkdir()
+    for n in (0, 10, 2, 1, 11, 9):
+        (bag / f'crashed_{n}.mcap').write_bytes(b'')
+    assert [p.name for p in bag_files(bag)] == [
+        f'crashed_{n}.mcap' for n in (0, 1, 2, 9, 10, 11)]
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(BagError, match='no .mcap'):
+        bag_files(tmp_path / 'empty')
+
+
+def test_sigkill_in_the_third_file_leaves_two_complete_files(tmp_path: Path) -> None:
+    """A writer process killed while writing _2.mcap leaves _0 and _1 complete and readable."""
+    bag = tmp_path / 'killed'
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [
+        str(REPO), os.environ.get('PYTHONPATH')])))
+    child = subprocess.Popen([sys.executable, str(REPO / 'test' / 'helpers' /
+                                                  'bag_split_writer.py'), str(bag)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env=env)
+    try:
+        lines = []
+        for line in child.stdout:  # ends when the child exits; bounded by the test timeout
+            lines.append(line.split())
+            if line.startswith('FLUSHED'):
+                break
+        assert lines and lines[-1][0] == 'FLUSHED', child.stderr.read()
+        child.send_signal(signal.SIGKILL)
+        assert child.wait(timeout=30) == -signal.SIGKILL
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait(timeout=30)
+        child.stdout.close()
+        child.stderr.close()
+    written = int(lines[-1][1])
+    assert [line[1:] for line in lines if line[0] == 'SPLIT'] == [
+        ['killed_0.mcap', 'killed_1.mcap'], ['killed_1.mcap', 'killed_2.mcap']]
+    assert not (bag / 'metadata.yaml').exists()
+    files = bag_files(bag)
+    assert [p.name for p in files] == ['killed_0.mcap', 'killed_1.mcap', 'killed_2.mcap']
+    numbers = []
+    for path in files[:2]:  # complete: the seeking reader (summary, footer) works
+        with open(path, 'rb') as file:
+            reader = make_reader(file, decoder_factories=[DecoderFactory()])
+            count = reader.get_summary().statistics.message_count
+            got = [int(m.data.split()[0]) for *_, m in reader.iter_decoded_messages()]
+            embedded = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert len(got) == count > 0
+        assert embedded['run'] == {'helper': 'bag_split_writer'}
+        numbers += got
+    decoder = DecoderFactory()
+    third = [int(decoder.decoder_for('cdr', schema)(m.data).data.split()[0])
+             for schema, _, m in iter_flushed_messages(files[2])]
+    assert third  # the flushed part of the file being written when it died
+    assert numbers + third == list(range(written))
