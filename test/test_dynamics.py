@@ -14,7 +14,7 @@ RATES = RNG.normal(0, 2, (20, 5))
 
 @pytest.fixture(scope='module')
 def dyn(robot):
-    """Dynamics of the paper's robot."""
+    """Dynamics of each robot preset."""
     return Dynamics(robot)
 
 
@@ -25,17 +25,23 @@ def test_mass_matrix_symmetric_positive_definite(dyn):
     assert np.min(np.linalg.eigvalsh(d)) > 0
 
 
-def test_mass_matrix_is_hessian_of_kinetic_energy(dyn):
-    """D equals the Hessian of the kinetic energy in theta' (finite differences)."""
-    th, h = POSTURES[0], 1e-3
-    hess = np.zeros((5, 5))
-    for i in range(5):
-        for j in range(5):
-            e_i, e_j = np.eye(5)[i] * h, np.eye(5)[j] * h
-            hess[i, j] = (dyn.kinetic_energy(th, e_i + e_j) - dyn.kinetic_energy(th, e_i - e_j)
-                          - dyn.kinetic_energy(th, e_j - e_i)
-                          + dyn.kinetic_energy(th, -e_i - e_j)) / (4 * h * h)
-    assert np.max(np.abs(hess - dyn.mass_matrix(th))) <= 1e-8
+def _link_coms(theta, robot):
+    """Link CoMs (..., 5, 2) from the joint positions of forward kinematics (not K)."""
+    pts = points(theta, robot)
+    lower = [pts['stance_tip'], pts['stance_knee'], pts['hip'], pts['swing_knee'],
+             pts['swing_tip']]
+    upper = [pts['stance_knee'], pts['hip'], pts['head'], pts['hip'], pts['swing_knee']]
+    return np.stack([lo + robot.com[i] / robot.length[i] * (up - lo)
+                     for i, (lo, up) in enumerate(zip(lower, upper))], -2)
+
+
+@pytest.mark.parametrize('k', range(4))
+def test_kinetic_energy_from_link_velocities(dyn, robot, k):
+    """1/2 theta'^T D theta' = sum_i 1/2 m_i |v_i|^2 + 1/2 I_i w_i^2, v_i by differences of FK."""
+    th, w, h = POSTURES[k], RATES[k], 1e-6
+    vel = (_link_coms(th + h * w, robot) - _link_coms(th - h * w, robot)) / (2 * h)
+    expected = 0.5 * robot.mass @ np.sum(vel ** 2, -1) + 0.5 * robot.inertia @ w ** 2
+    assert dyn.kinetic_energy(th, w) == pytest.approx(expected, rel=1e-8)
 
 
 @pytest.mark.parametrize('k', range(5))
@@ -67,14 +73,50 @@ def test_inverse_then_forward_returns_accelerations(dyn):
     assert np.max(np.abs(dyn.forward_single(POSTURES, RATES, torque) - acc)) <= 1e-9
 
 
+def _tip_acceleration(theta, dtheta, ddtheta, robot, h=1e-3):
+    """Swing-tip acceleration along theta(t) = theta + theta' t + theta'' t^2 / 2, at t = 0.
+
+    Second central differences of forward kinematics (no Jacobian of the package),
+    Richardson-extrapolated from steps h and h/2 (error O(h^4)).
+    """
+    def second(step):
+        tips = [points(theta + dtheta * t + 0.5 * ddtheta * t * t, robot)['swing_tip']
+                for t in (step, 0.0, -step)]
+        return (tips[0] - 2 * tips[1] + tips[2]) / step ** 2
+
+    return (4 * second(h / 2) - second(h)) / 3
+
+
+def test_jacobian_dot_times_rate_by_finite_differences(robot):
+    """J_dot theta' = d^2/dt^2 tip(theta(t)) - J theta'' along a trajectory (1e-6 m/s^2)."""
+    acc = RNG.normal(0, 3, (20, 5))
+    for th, w, dw in zip(POSTURES, RATES, acc):
+        expected = _tip_acceleration(th, w, dw, robot) - swing_tip_jacobian(th, robot) @ dw
+        got = swing_tip_jacobian_dot_times_rate(th, w, robot)
+        assert np.max(np.abs(got - expected)) <= 1e-6 * max(1.0, np.max(np.abs(expected)))
+
+
+def test_jacobian_dot_times_rate_along_the_gait(gait, robot):
+    """J_dot theta' = d/dt (J(theta(t)) theta'(t)) - J theta'' along the planned swing."""
+    h = 1e-6
+    t = np.linspace(0.02, gait.parameters.single_support_duration - 0.02, 15)
+    s, sp, sm = gait.sample(t), gait.sample(t + h), gait.sample(t - h)
+    rate = [np.einsum('nij,nj->ni', swing_tip_jacobian(x.theta, robot), x.dtheta)
+            for x in (sp, sm)]
+    expected = (rate[0] - rate[1]) / (2 * h) - np.einsum(
+        'nij,nj->ni', swing_tip_jacobian(s.theta, robot), s.ddtheta)
+    got = swing_tip_jacobian_dot_times_rate(s.theta, s.dtheta, robot)
+    assert np.max(np.abs(got - expected)) <= 1e-5
+
+
 def test_double_support_multipliers_satisfy_constraint(dyn, robot):
-    """(A2): J theta'' + J_dot theta' = 0 and the dynamics hold with J^T lambda."""
+    """(A2): the swing tip does not accelerate (FK differences) and (A1) holds with J^T lambda."""
     torque = RNG.normal(0, 20, (20, 5))
     acc, lam = dyn.forward_double(POSTURES, RATES, torque)
+    for th, w, dw in zip(POSTURES, RATES, acc):
+        scale = np.max(np.abs(swing_tip_jacobian(th, robot) @ dw))     # up to ~50 m/s^2
+        assert np.max(np.abs(_tip_acceleration(th, w, dw, robot))) <= 1e-6 * scale
     jac = swing_tip_jacobian(POSTURES, robot)
-    tip_acc = np.einsum('nij,nj->ni', jac, acc) + swing_tip_jacobian_dot_times_rate(
-        POSTURES, RATES, robot)
-    assert np.max(np.abs(tip_acc)) <= 1e-9
     lhs = dyn.inverse(POSTURES, RATES, acc)
     rhs = torque + np.einsum('nji,nj->ni', jac, lam)
     assert np.max(np.abs(lhs - rhs)) <= 1e-9

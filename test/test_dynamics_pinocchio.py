@@ -66,3 +66,64 @@ def test_gravity_matches_pinocchio(model, robot, seed):
     q, t = _pin_state(model, theta, robot, SupportLeg.LEFT)
     g = pin.computeGeneralizedGravity(model, model.createData(), q)
     assert np.max(np.abs(t.T @ g - Dynamics(robot).gravity(theta))) <= 1e-9
+
+
+@pytest.fixture(scope='module')
+def planar(robot):
+    """The URDF with a planar floating base (x, z, pitch) and locked ankles."""
+    from helpers.planar_pinocchio import PlanarBiped
+    return PlanarBiped(robot)
+
+
+@pytest.mark.parametrize('seed', range(4))
+@pytest.mark.parametrize('stance', ['left', 'right'])
+def test_energies_match_pinocchio(planar, robot, seed, stance):
+    """kinetic_energy and potential_energy equal pinocchio's (stance tip pinned at 0)."""
+    rng = np.random.default_rng(20 + seed)
+    theta, dtheta = rng.uniform(-0.8, 0.8, 5), rng.normal(0, 2, 5)
+    q, v, _ = planar.state_from_theta(theta, dtheta, stance)
+    dyn = Dynamics(robot)
+    assert dyn.kinetic_energy(theta, dtheta) == pytest.approx(planar.kinetic_energy(q, v),
+                                                              rel=1e-12)
+    assert dyn.potential_energy(theta) == pytest.approx(planar.potential_energy(q), rel=1e-12)
+
+
+def _touchdown_states(robot, count=6, seed=30):
+    """Postures with both tips on the ground (hip between them) and random pre-impact rates."""
+    from biped_gait.kinematics import leg_ik
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        step, hip_x = rng.uniform(0.2, 0.45), rng.uniform(0.3, 0.7)
+        height = rng.uniform(0.8, 0.95) * robot.leg_reach
+        hip = np.array([hip_x * step, np.sqrt(max(height ** 2 - (hip_x * step) ** 2, 0.01))])
+        th1, th2 = leg_ik(hip, robot.shank, robot.thigh)
+        th5, th4 = leg_ik(hip - [step, 0.0], robot.shank, robot.thigh)
+        theta = np.array([th1, th2, rng.uniform(-0.2, 0.2), th4, th5])
+        yield theta, rng.normal(0, 1.5, 5)
+
+
+@pytest.mark.parametrize('stance', ['left', 'right'])
+def test_impact_matches_pinocchio_impulse_dynamics(planar, robot, stance):
+    """(A3) theta'+ equals pinocchio.impulseDynamics (both tips stopped, restitution 0)."""
+    dyn = Dynamics(robot)
+    for theta, before in _touchdown_states(robot):
+        q, v, _ = planar.state_from_theta(theta, before, stance)
+        for side, tip in zip(('left', 'right') if stance == 'left' else ('right', 'left'),
+                             (points(theta, robot)['stance_tip'],
+                              points(theta, robot)['swing_tip'])):
+            np.testing.assert_allclose(planar.foot_position(q, side), tip, atol=1e-12)
+        after = planar.paper_rates(planar.impact(q, v), stance)
+        assert np.max(np.abs(after - before)) > 0.05          # a real jump
+        np.testing.assert_allclose(dyn.impact(theta, before), after, rtol=0, atol=1e-9)
+
+
+def test_impact_impulse_lies_in_the_constraint_directions(robot):
+    """N^T D (theta'+ - theta'-) = 0 for N spanning the null space of the swing-tip Jacobian."""
+    from biped_gait.kinematics import swing_tip_jacobian
+    dyn = Dynamics(robot)
+    for theta, before in _touchdown_states(robot, seed=31):
+        jump = dyn.impact(theta, before) - before
+        null = np.linalg.svd(swing_tip_jacobian(theta, robot))[2][2:].T      # (5, 3)
+        momentum = dyn.mass_matrix(theta) @ jump
+        assert np.max(np.abs(null.T @ momentum)) <= 1e-10 * np.max(np.abs(momentum))
+        assert np.max(np.abs(momentum)) > 1e-2
