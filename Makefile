@@ -18,6 +18,7 @@ DEMO_ARGS += $(if $(STEPS),--steps $(STEPS))
 DEMO_ARGS += $(if $(PARAMS),--params-file $(PARAMS))
 DEMO_ARGS += $(if $(RATE),--rate $(RATE))
 DEMO_ARGS += $(if $(ENGINE),--engine $(ENGINE))
+DEMO_ARGS += $(if $(RTF),--real-time-factor $(RTF))
 
 STAMP := $(VENV)/.installed
 

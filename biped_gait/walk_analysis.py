@@ -57,15 +57,24 @@ class WalkRecord:
     report: Dict[str, str]
 
 
-def find_mcap(bag: Union[str, Path]) -> Path:
-    """The .mcap file of a rosbag2 directory (or the file itself)."""
+def find_mcaps(bag: Union[str, Path]) -> List[Path]:
+    """The .mcap files of a rosbag2 directory in recording order (or the file itself)."""
     bag = Path(bag)
     if bag.is_file():
-        return bag
-    files = sorted(bag.glob('*.mcap'))
+        return [bag]
+
+    def order(path: Path) -> Tuple[int, str]:
+        suffix = path.stem.rsplit('_', 1)[-1]
+        return (int(suffix) if suffix.isdigit() else -1, path.name)
+    files = sorted(bag.glob('*.mcap'), key=order)
     if not files:
         raise FileNotFoundError(f'no .mcap file in {bag}')
-    return files[0]
+    return files
+
+
+def find_mcap(bag: Union[str, Path]) -> Path:
+    """The first .mcap file of a rosbag2 directory (or the file itself)."""
+    return find_mcaps(bag)[0]
 
 
 def read_walk(bag: Union[str, Path]) -> WalkRecord:
@@ -75,15 +84,19 @@ def read_walk(bag: Union[str, Path]) -> WalkRecord:
     series: Dict[str, list] = {k: [] for k in TOPICS}
     counts: Dict[str, int] = {}
     wanted = {v: k for k, v in TOPICS.items()}
-    with open(find_mcap(bag), 'rb') as stream:
-        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-        summary = reader.get_summary()
-        if summary is not None and summary.statistics is not None:
-            by_id = summary.statistics.channel_message_counts
-            counts = {summary.channels[cid].topic: n for cid, n in by_id.items()}
-        for _, channel, _, msg in reader.iter_decoded_messages(topics=list(wanted)):
-            series[wanted[channel.topic]].append(msg)
-        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    metadata: Dict[str, Dict[str, str]] = {}
+    for path in find_mcaps(bag):                     # a split bag: every file in order
+        with open(path, 'rb') as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            summary = reader.get_summary()
+            if summary is not None and summary.statistics is not None:
+                by_id = summary.statistics.channel_message_counts
+                for cid, n in by_id.items():
+                    topic = summary.channels[cid].topic
+                    counts[topic] = counts.get(topic, 0) + n
+            for _, channel, _, msg in reader.iter_decoded_messages(topics=list(wanted)):
+                series[wanted[channel.topic]].append(msg)
+            metadata.update({m.name: dict(m.metadata) for m in reader.iter_metadata()})
     plan = series['plan']
     sim = series['sim']
     order = [list(sim[0].name).index(n) for n in JOINT_NAMES] if sim else list(range(6))
@@ -121,6 +134,27 @@ def read_walk(bag: Union[str, Path]) -> WalkRecord:
                    2 * np.arctan2(m.pose.orientation.y, m.pose.orientation.w)]
                   for m in series['base']], 3),
         events=events, recorder=recorder, counts=counts, report=report)
+
+
+#: Time series of a WalkRecord: time field -> the fields sampled at those times.
+_SERIES = {'plan_t': ('plan_q', 'plan_effort'), 'sim_t': ('sim_q', 'sim_effort'),
+           'tracking_t': ('tracking_q',), 'zmp_t': ('zmp_x',), 'zmp_plan_t': ('zmp_plan_x',),
+           'grf_t': ('grf_left', 'grf_right'), 'base_t': ('base',)}
+
+
+def crop(record: WalkRecord, end: float) -> WalkRecord:
+    """The part of a walk up to ROS time ``end`` [s] (series, events by their stamp).
+
+    Message counts and recorder statistics stay those of the whole bag.
+    """
+    out = dict(vars(record))
+    for time_field, fields in _SERIES.items():
+        keep = getattr(record, time_field) <= end
+        for name in (time_field, *fields):
+            out[name] = getattr(record, name)[keep]
+    out['events'] = [e for e in record.events
+                     if 'stamp_ns' not in e or int(e['stamp_ns']) * 1e-9 <= end]
+    return WalkRecord(**out)
 
 
 def tip_positions(base: np.ndarray, q: np.ndarray,

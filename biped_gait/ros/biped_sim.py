@@ -7,25 +7,34 @@ first point) with :class:`~biped_gait.simulator.HybridSimulator` and
 with event-located touchdowns, impacts, double support and leg exchange, not a
 replay of the plan.
 
-Timing: the simulation runs in a child process (:class:`SimulationLoop`, own
-interpreter and core: inside the node it would share the GIL with the executor and
-the recorder's writer thread). It advances one control period (``control_rate``,
-default 500 Hz; RK4 sub-steps of ``integrator_step``) per tick at absolute
-``perf_counter`` deadlines (``../shared/rclpy-timing-facts.md``: a loop sleeping
-to absolute deadlines holds the rate where ``create_timer`` skips ticks) and sends
-each tick's state to the node, which publishes it. Simulator time t [s] is ROS time
-``origin + t``, ``origin`` being the first setpoint's time; the simulation runs
-``stream_delay`` behind the stream's setpoint times and waits for a late stream
-(up to ``stream_timeout``) rather than running past the last streamed point. A late
-tick is caught up (ticks run back to back); after a stall of more than
-:data:`MAX_LAG` the time base is shifted instead (logged). Setpoints are
-interpolated at the simulator time with cubic Hermite splines from the streamed
-positions and velocities (:class:`~biped_gait.controller.SetpointTrack`). The
-stream is subscribed raw and decoded with numpy (:class:`TrajectoryDecoder`); the
+Time: with ``use_sim_time`` true (the launch file, the demo and the tests set it)
+**the simulation owns time**: it publishes ``/clock`` (rosgraph_msgs/Clock) every
+control tick with the simulated time ``k / control_rate``, every message it publishes
+is stamped with it, and the bag's log times are simulated time too. It runs in
+lockstep with the stream (:mod:`biped_gait.sim_runtime`): a tick is integrated only
+when setpoints beyond it have arrived, and the gait server (``use_sim_time`` true)
+sends each tick when ``/clock`` comes within its look-ahead of it, so neither waits
+for the other. ``real_time_factor`` paces simulated time against the wall clock
+(1.0 = real time, 0 = as fast as the host allows); a host too slow for it makes
+simulated time run slower (the achieved factor is published on
+``~/real_time_factor`` and logged when below the request), never jump: the walk is
+a function of the gait and the parameters alone.
+
+With ``use_sim_time`` false the node follows a wall-clock stream (a real-time
+source) ``stream_delay`` behind its setpoint times; falling behind by more than
+``max_lag`` [s] stops the simulation with an ``overrun`` event and an error (the
+reference is never shifted). No ``/clock`` is published then.
+
+The simulation runs in a child process (own interpreter and core: inside the node
+it would share the GIL with the executor and the recorder's writer thread).
+Setpoints are interpolated at the simulator time with cubic Hermite splines from
+the streamed positions and velocities (:class:`~biped_gait.controller.SetpointTrack`).
+The stream is subscribed raw and decoded with numpy (:class:`TrajectoryDecoder`); the
 node's own messages are pre-serialised (:class:`MessageTemplate`).
 
 Stream loss: past the last streamed point the setpoint comes to rest with damping
-(``hold_time_constant``); when no message came for ``stream_timeout`` [s] the node
+(``hold_time_constant``); when no message came for ``stream_timeout`` [s] of wall
+time while the simulation waits for one, the node
 reports ``stream_lost`` and holds that posture (feedforward: the model's static
 torques), and when messages return it reports ``stream_resumed`` and blends from
 the hold into the stream over ``resume_blend`` [s].
@@ -53,7 +62,11 @@ topic                              type                                        r
                                    q_d' - q' (velocity) [rad/s]
 ``~/events``                       diagnostic_msgs/DiagnosticArray: one status  on events
                                    per touchdown (impact velocity jump),
-                                   liftoff, slip, fall, stream lost/resumed
+                                   liftoff, slip, fall, stream lost/resumed,
+                                   overrun
+``/clock``                         rosgraph_msgs/Clock: simulated time          every tick
+                                   (``use_sim_time`` true)
+``~/real_time_factor``             std_msgs/Float64: achieved real-time factor  1 Hz (wall)
 ``/tf`` (bag; live only with       tf2_msgs/TFMessage: ``frame_id`` ->          ``tf_rate``
 ``tf2_msgs``)                      ``base_link`` and every URDF link frame
 =================================  ==========================================  ==========
@@ -78,7 +91,6 @@ setpoint, e.g. after a fall.
 import math
 import multiprocessing
 import os
-import queue
 import signal
 import struct
 import sys
@@ -92,42 +104,49 @@ from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from biped_gait.bag import BagWriter, encode_tf, TF_TYPE
-from biped_gait.controller import (BlendedSetpoints, ControllerGains, SetpointTrack,
-                                   TrackingController)
-from biped_gait.exceptions import BagError, BipedGaitError, SimulationError
+from biped_gait.controller import ControllerGains
+from biped_gait.exceptions import BagError, BipedGaitError
 from biped_gait.joints import JOINT_NAMES
 from biped_gait.robot import load_robot
-from biped_gait.simulator import (EventKind, HybridSimulator, SimEvent, SimState,
-                                  SimulatorConfig)
+from biped_gait.sim_runtime import (ClockMode, ClockRepeat, Failure, FinalStats, GainsUpdate,
+                                    LogRecord, RateReport, Ready, ResetRequest, RuntimeSettings,
+                                    SimulationLoop, StartPermit, StreamPoints, TickReport)
+from biped_gait.simulator import EventKind, SimEvent, SimState, SimulatorConfig
 from biped_gait.urdf import HIP_HALF_WIDTH
 
-#: Largest lag [s] behind the wall clock that is caught up (ticks back to back); beyond
-#: it the time base shifts (a jump of the setpoints). The track keeps this much history.
-MAX_LAG = 1.0
+#: Simulated time starts at the latest this long [s] after the node (recorder not ready).
+PERMIT_TIMEOUT = 30.0
 #: GIL switch interval [s] (``main``): the publishing thread gets the GIL within 1 ms.
 SWITCH_INTERVAL = 1e-3
 #: Diagnostic level of each event kind.
 LEVELS = {EventKind.TOUCHDOWN: DiagnosticStatus.OK, EventKind.LIFTOFF: DiagnosticStatus.OK,
           EventKind.STREAM_RESUMED: DiagnosticStatus.OK, EventKind.SLIP: DiagnosticStatus.WARN,
-          EventKind.STREAM_LOST: DiagnosticStatus.WARN, EventKind.FALL: DiagnosticStatus.ERROR}
+          EventKind.STREAM_LOST: DiagnosticStatus.WARN, EventKind.FALL: DiagnosticStatus.ERROR,
+          EventKind.OVERRUN: DiagnosticStatus.ERROR}
 
 _NS = 1_000_000_000
 _LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-_STREAM = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+_CLOCK = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# A deep history: in lockstep the gait server sends its lead of ticks in one burst,
+# and a setpoint lost to a shallow history would change the simulated walk.
+_STREAM = QoSProfile(depth=200, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
 
@@ -149,9 +168,18 @@ PARAMETERS: Dict[str, Tuple[Any, str, bool]] = {
     'torque_limit': (200.0, 'per-joint torque limit [N m]', True),
     'integrator_step': (5e-4, 'RK4 step [s]', False),
     'control_rate': (500.0, 'control and publishing rate [Hz]', False),
-    'stream_timeout': (0.2, 'no setpoint for this long [s] = stream lost: hold', False),
-    'stream_delay': (0.02, 'the simulation runs this long [s] behind the setpoint times '
-                           'of the stream: a margin for late messages', False),
+    'real_time_factor': (1.0, 'simulated time per wall time with use_sim_time (1 = real '
+                              'time, 0 = as fast as possible); a slower host makes '
+                              'simulated time run slower, it never jumps', False),
+    'stream_timeout': (1.0, 'no setpoint for this long [s] of wall time while the '
+                            'simulation waits for one = stream lost: hold', False),
+    'stream_delay': (0.02, 'use_sim_time false: the simulation runs this long [s] behind '
+                           'the setpoint times of the stream: a margin for late messages',
+                     False),
+    'max_lag': (1.0, 'use_sim_time false: this far [s] behind the wall-clock stream the '
+                     'simulation stops with an overrun error', False),
+    'tick_sleep': (0.0, 'test aid: wall time [s] slept after every tick, to make the '
+                        'simulation slower than real time on purpose', False),
     'start_delay': (1.0, 'wait after the first setpoint before simulating [s] (the '
                          'embedded recorder subscribes to the graph meanwhile)', False),
     'hold_time_constant': (0.05, 'damping time constant of the hold [s]', False),
@@ -181,11 +209,11 @@ PARAMETERS: Dict[str, Tuple[Any, str, bool]] = {
 #: Values of the ``engine`` parameter.
 ENGINES = ('paper', 'mujoco')
 
-_POSITIVE = ('integrator_step', 'control_rate', 'stream_timeout', 'hold_time_constant',
+_POSITIVE = ('integrator_step', 'control_rate', 'stream_timeout', 'hold_time_constant', 'max_lag',
              'resume_blend', 'friction_coefficient', 'fall_torso_tilt', 'scrape_clearance',
              'torque_limit')
 _NON_NEGATIVE = ('kp', 'kd', 'fall_hip_height', 'contact_tolerance', 'tf_rate', 'aux_rate',
-                 'start_delay', 'stream_delay')
+                 'start_delay', 'stream_delay', 'real_time_factor', 'tick_sleep')
 
 
 class MessageTemplate:
@@ -392,235 +420,22 @@ def _stamp(msg: Any, ns: int) -> None:
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), _NS)
 
 
-class SimulationLoop:
-    """The simulation side of biped_sim, run in its own process (numpy, no rclpy).
-
-    Receives streamed points, gain changes and requests over ``conn`` and sends back,
-    every control tick, the simulated state to publish. Running it in a child process
-    gives it its own interpreter (and core): inside the node process it would share
-    the GIL with the executor and the recorder's writer thread, which measurably
-    slows it down (``biped_sim`` with recording used ~50 % of a core in the
-    simulation thread, ~2.5x its stand-alone cost).
-
-    Messages in (a ``multiprocessing.Queue``, so that the node never blocks on a send):
-    ``('points', times_ns, pos, vel, acc, eff, received_monotonic)``, ``('gains', kp,
-    kd, torque_limit)``, ``('reset',)``; ``stop`` (an ``Event``) ends the loop.
-    Messages out: ``('ready',)``, ``('tick', tick, stamp_ns, time, joints (18,), state
-    or None, setpoint or None, events)``, ``('log', severity, text)``, ``('stats',
-    dict)`` (the last), ``('fatal', traceback)``.
-
-    Args:
-        settings: the node's parameter values (name -> value).
-        inbox: queue of messages from the node.
-        conn: the worker's sending end of a ``multiprocessing.Pipe``.
-        stop: set by the node to end the loop.
-    """
-
-    def __init__(self, settings: Dict[str, Any], inbox: Any, conn: Any, stop: Any) -> None:
-        p = settings
-        self.p = p
-        self.inbox = inbox
-        self.conn = conn
-        self.stop_event = stop
-        robot = load_robot(p['robot'])
-        self.controller = TrackingController(robot, _gains(p))
-        config = SimulatorConfig(
-            integrator_step=float(p['integrator_step']),
-            friction_coefficient=float(p['friction_coefficient']),
-            fall_hip_height=float(p['fall_hip_height']),
-            fall_torso_tilt=float(p['fall_torso_tilt']),
-            scrape_clearance=float(p['scrape_clearance']),
-            contact_tolerance=float(p['contact_tolerance']))
-        if p['engine'] == 'mujoco':
-            from biped_gait.mujoco_engine import MujocoSimulator
-            self.sim = MujocoSimulator(robot, self.controller, config)
-        else:
-            self.sim = HybridSimulator(robot, self.controller, config)
-        self.rate = float(p['control_rate'])
-        self.period = 1.0 / self.rate
-        self.period_ns = int(round(_NS / self.rate))
-        self.snapshot_every = min(_every(self.rate, p['tf_rate']),
-                                  _every(self.rate, p['aux_rate']))
-        self.timeout = float(p['stream_timeout'])
-        self.track = self._new_track()
-        self.source: Any = self.track
-        self.hold: Optional[SetpointTrack] = None
-        self.lost = False
-        self.origin_ns: Optional[int] = None           # ROS time of simulator time 0
-        self.last_rx: Optional[float] = None           # monotonic time of the last points
-        self.pending: List[tuple] = []
-        self.stop = False
-        self.reset_requested = False
-        self.stats = {'ticks': 0, 'stream_waits': 0, 'time_base_shifts': 0, 'messages': 0}
-
-    def _new_track(self) -> SetpointTrack:
-        return SetpointTrack(hold_time_constant=float(self.p['hold_time_constant']))
-
-    def _log(self, severity: str, text: str) -> None:
-        self.conn.send(('log', severity, text))
-
-    def _poll(self, timeout: float = 0.0) -> None:
-        """Take every message from the node (waiting up to ``timeout`` [s] for one)."""
-        if self.stop_event.is_set():
-            self.stop = True
-        try:
-            message = self.inbox.get(timeout=timeout) if timeout > 0 else \
-                self.inbox.get_nowait()
-        except queue.Empty:
-            return
-        while True:
-            kind = message[0]
-            if kind == 'points':
-                self.pending.append(message[1:6])
-                self.last_rx = message[6]
-                self.stats['messages'] += 1
-            elif kind == 'gains':
-                self.controller.gains = ControllerGains(*message[1:])
-            elif kind == 'reset':
-                self.reset_requested = True
-            try:
-                message = self.inbox.get_nowait()
-            except queue.Empty:
-                return
-
-    def _merge(self) -> bool:
-        """Add the pending points to the track (simulator seconds); True if there were any."""
-        pending, self.pending = self.pending, []
-        for times, pos, vel, acc, eff in pending:
-            if self.origin_ns is None:
-                self.origin_ns = int(times[0])
-            try:
-                self.track.update((times - self.origin_ns) * 1e-9, pos, vel, acc, eff,
-                                  history=MAX_LAG + 0.1)
-            except ValueError as err:
-                self._log('warning', f'joint_trajectory ignored: {err}')
-        return bool(pending)
-
-    def run(self) -> None:
-        """Wait for the stream, then simulate tick after tick until told to stop."""
-        m0 = self._wait_for_stream()
-        if m0 is None:
-            return
-        tick = int(round(self.sim.time / self.period))
-        while not self.stop:
-            tick += 1
-            deadline = m0 + tick * self.period
-            remaining = deadline - time.perf_counter()
-            if remaining > 0:
-                self._poll(remaining)
-                remaining = deadline - time.perf_counter()
-                if remaining > 0:
-                    time.sleep(remaining)
-            elif -remaining > MAX_LAG:
-                shift = int(-remaining / self.period) + 1
-                m0 += shift * self.period
-                self.origin_ns += shift * self.period_ns
-                self.track.shift(-shift * self.period)
-                self.stats['time_base_shifts'] += 1
-                self._log('warning', f'{-remaining * 1e3:.0f} ms behind the wall clock: '
-                          f'time base shifted by {shift} ticks')
-            self._poll()
-            events = self._update_stream()
-            while (not self.lost and not self.stop and not self.sim.fallen
-                   and self.track.end_time < self.sim.time + self.period):
-                # The stream is late: wait for it (up to stream_timeout), then catch up.
-                self.stats['stream_waits'] += 1
-                self._poll(0.0005)
-                events += self._update_stream()
-            if self.reset_requested:
-                self.reset_requested = False
-                self.sim.reset_from_setpoint(self.source(self.sim.time), self.sim.time,
-                                             self.sim.stance_x)
-                self._log('info', f'reset at t={self.sim.time:.3f} s')
-            try:
-                events += self.sim.advance(self.source, self.period)
-            except SimulationError as err:
-                events.append(SimEvent(EventKind.FALL, self.sim.time, str(err)))
-                self.sim.fallen = True
-            self.stats['ticks'] = tick
-            self._send_tick(tick, events)
-
-    def _send_tick(self, tick: int, events: List[SimEvent]) -> None:
-        stamp = self.origin_ns + int(round(self.sim.time * _NS))
-        state = setpoint = None
-        if tick % self.snapshot_every == 0:
-            state = self.sim.snapshot()
-            sp = self.source(state.time)
-            setpoint = (np.asarray(sp.positions), np.asarray(sp.velocities))
-        self.conn.send(('tick', tick, stamp, self.sim.time,
-                        np.concatenate(self.sim.joint_state()), state, setpoint, events))
-
-    def _wait_for_stream(self) -> Optional[float]:
-        """Block until setpoints arrive (then ``start_delay``); return perf_counter of t = 0.
-
-        The simulation starts at the newest setpoint. The delay lets the embedded
-        recorder subscribe to the graph first: its first discovery (schemas, QoS,
-        latched messages) stalls the node's executor for a few hundred ms.
-        """
-        first = None
-        delay = float(self.p['start_delay'])
-        while not self.stop:
-            self._poll(0.01)
-            newest = self.pending[-1][0][0] if self.pending else None
-            if self._merge():
-                first = first if first is not None else time.monotonic()
-            if (newest is not None and time.monotonic() - first >= delay
-                    and time.monotonic() - self.last_rx < 0.05):
-                start = (newest - self.origin_ns) * 1e-9
-                self.sim.reset_from_setpoint(self.track(start), time=start)
-                self._log('info', f'simulating from the setpoint of t={start:.3f} s: '
-                          f'{self.sim.mode.name.lower()} support, '
-                          f'{self.sim.stance.name.lower()} stance')
-                return (time.perf_counter() - (time.time_ns() - self.origin_ns) * 1e-9
-                        + float(self.p['stream_delay']))
-        return None
-
-    def _update_stream(self) -> List[SimEvent]:
-        """Merge new setpoints; detect stream loss and resumption."""
-        events: List[SimEvent] = []
-        t = self.sim.time
-        if self.pending:
-            if self.lost:
-                self.lost = False
-                self.track = self._new_track()
-                self._merge()
-                blend = float(self.p['resume_blend'])
-                self.source = BlendedSetpoints(self.hold, self.track, t, blend)
-                events.append(SimEvent(EventKind.STREAM_RESUMED, t,
-                                       f'setpoints resumed: blending into them over {blend} s',
-                                       values={'blend': blend}))
-            else:
-                self._merge()
-        elif (not self.lost and time.monotonic() - self.last_rx > self.timeout
-              and self.track.end_time < t + self.period):
-            self.lost = True
-            self.hold = self.track
-            self.source = self.hold
-            age = time.monotonic() - self.last_rx
-            events.append(SimEvent(EventKind.STREAM_LOST, t,
-                                   f'no setpoint for {age:.3f} s: holding the posture',
-                                   values={'age': age, 'timeout': self.timeout}))
-        if isinstance(self.source, BlendedSetpoints) and t >= self.source.end:
-            self.source = self.track
-        return events
-
-
-def _worker(settings: Dict[str, Any], inbox: Any, conn: Any, stop: Any) -> None:
+def _worker(settings: RuntimeSettings, inbox: Any, conn: Any, stop: Any) -> None:
     """Entry point of the simulation process (``multiprocessing``, spawn start method)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the node coordinates the shutdown
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     parent = os.getppid()
     threading.Thread(target=_orphan_watch, args=(parent,), daemon=True).start()
     try:
-        loop = SimulationLoop(settings, inbox, conn, stop)
-        conn.send(('ready',))
+        loop = SimulationLoop(settings, inbox, conn.send, stop)
+        conn.send(Ready())
         loop.run()
-        conn.send(('stats', dict(loop.stats, steps=loop.sim.steps)))
+        conn.send(FinalStats(dict(loop.stats, steps=loop.sim.steps)))
     except (EOFError, BrokenPipeError, OSError):
         pass                                         # the node is gone
     except Exception:                                # noqa: B902 -- report, then end
         try:
-            conn.send(('fatal', traceback.format_exc()))
+            conn.send(Failure(traceback.format_exc()))
         except (BrokenPipeError, OSError):
             pass
 
@@ -640,6 +455,28 @@ def _every(rate: float, value: float) -> int:
 def _gains(p: Dict[str, Any]) -> ControllerGains:
     return ControllerGains(kp=float(p['kp']), kd=float(p['kd']),
                            torque_limit=float(p['torque_limit']))
+
+
+def runtime_settings(p: Dict[str, Any], use_sim_time: bool) -> RuntimeSettings:
+    """The simulation runtime's settings from the node's parameter values."""
+    rate = float(p['control_rate'])
+    return RuntimeSettings(
+        clock_mode=ClockMode.SIM if use_sim_time else ClockMode.WALL,
+        real_time_factor=float(p['real_time_factor']), control_rate=rate,
+        integrator_step=float(p['integrator_step']), stream_timeout=float(p['stream_timeout']),
+        stream_delay=float(p['stream_delay']), max_lag=float(p['max_lag']),
+        start_delay=float(p['start_delay']), hold_time_constant=float(p['hold_time_constant']),
+        resume_blend=float(p['resume_blend']),
+        snapshot_every=min(_every(rate, p['tf_rate']), _every(rate, p['aux_rate'])),
+        tick_sleep=float(p['tick_sleep']), robot=str(p['robot']), engine=str(p['engine']),
+        gains=_gains(p),
+        simulator=SimulatorConfig(
+            integrator_step=float(p['integrator_step']),
+            friction_coefficient=float(p['friction_coefficient']),
+            fall_hip_height=float(p['fall_hip_height']),
+            fall_torso_tilt=float(p['fall_torso_tilt']),
+            scrape_clearance=float(p['scrape_clearance']),
+            contact_tolerance=float(p['contact_tolerance'])))
 
 
 class BipedSim(Node):
@@ -669,7 +506,9 @@ class BipedSim(Node):
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
         self._p = p
         self.robot = load_robot(p['robot'])
-        _gains(p)                                    # validates the gains
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        settings = runtime_settings(p, self._sim_time)   # validates the gains
+        self._now_ns = 0                             # ROS time of the last tick [ns]
         self._rate = float(p['control_rate'])
         self._frame = str(p['frame_id'])
         self._tf_every = _every(self._rate, p['tf_rate'])
@@ -682,6 +521,8 @@ class BipedSim(Node):
         self._writer: Optional[BagWriter] = None
         self._attached: set = set()
         self._reports = 0
+        self._first_tick: Optional[int] = None
+        self._rtf: Optional[float] = None
 
         self._pubs = {
             '/joint_states': self.create_publisher(JointState, '/joint_states', 10),
@@ -694,6 +535,10 @@ class BipedSim(Node):
             'base_pose': self.create_publisher(PoseStamped, '~/base_pose', 10),
             'events': self.create_publisher(DiagnosticArray, '~/events', 100),
         }
+        self._pub_clock = (self.create_publisher(Clock, '/clock', _CLOCK)
+                           if self._sim_time else None)
+        self._clock_msg = Clock()
+        self._pub_rtf = self.create_publisher(Float64, '~/real_time_factor', 10)
         self._pub_tf = (self.create_publisher(TFMessage, '/tf', 100)
                         if TFMessage is not None else None)
         self._templates = self._build_templates()
@@ -706,7 +551,7 @@ class BipedSim(Node):
         self._inbox = context.Queue()
         self._stop = context.Event()
         self._process = context.Process(target=_worker,
-                                        args=(dict(p), self._inbox, child, self._stop),
+                                        args=(settings, self._inbox, child, self._stop),
                                         name='biped_sim_dynamics', daemon=True)
         self._process.start()
         child.close()
@@ -714,12 +559,15 @@ class BipedSim(Node):
             self._process.kill()
             raise RuntimeError('the simulation process did not start within 30 s')
         ready = self._conn.recv()
-        if ready[0] != 'ready':
-            raise RuntimeError(f'the simulation process failed:\n{ready[-1]}')
+        if not isinstance(ready, Ready):
+            raise RuntimeError(f'the simulation process failed:\n{getattr(ready, "text", ready)}')
 
         self._decoder = TrajectoryDecoder()
-        self.create_subscription(JointTrajectory, 'joint_trajectory', self._on_trajectory,
-                                 _STREAM, raw=True)
+        self._stream_sub = self.create_subscription(
+            JointTrajectory, 'joint_trajectory', self._on_trajectory, _STREAM, raw=True)
+        self._permit_deadline = time.monotonic() + PERMIT_TIMEOUT
+        self._permit_timer = self.create_timer(
+            0.05, self._permit_start, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(String, '/robot_description', self._on_description, _LATCHED)
         self.create_subscription(DiagnosticArray, str(p['report_topic']), self._on_report,
                                  _LATCHED)
@@ -728,9 +576,11 @@ class BipedSim(Node):
         self._thread = threading.Thread(target=self._receive, name='biped_sim_publish',
                                         daemon=True)
         self._thread.start()
+        clock = (f'on simulated time (/clock, real_time_factor {p["real_time_factor"]:g})'
+                 if self._sim_time else 'on the wall clock (use_sim_time false)')
         self.get_logger().info(
             f'simulating at {self._rate:g} Hz (RK4 {float(p["integrator_step"]) * 1e3:g} ms) '
-            f'in process {self._process.pid}, waiting for joint_trajectory'
+            f'{clock} in process {self._process.pid}, waiting for joint_trajectory'
             + (f'; recording into {self._writer.path}' if self._writer else ''))
 
     # -- parameters -----------------------------------------------------------------
@@ -766,8 +616,7 @@ class BipedSim(Node):
         if self._declaring:
             return SetParametersResult(successful=True)
         self._p.update(changes)
-        gains = _gains(self._p)
-        self._send(('gains', gains.kp, gains.kd, gains.torque_limit))
+        self._send(GainsUpdate(_gains(self._p)))
         return SetParametersResult(successful=True)
 
     def _send(self, message: tuple) -> None:
@@ -785,7 +634,7 @@ class BipedSim(Node):
         self._writer.start()
         # Own topics are written directly (write_direct): the bag gets exactly what was
         # published, without a DDS round trip into this process's executor.
-        own = ['/tf'] + [pub.topic_name for pub in self._pubs.values()]
+        own = ['/tf', '/clock'] + [pub.topic_name for pub in self._pubs.values()]
         self._recorder = GraphRecorder(self, self._writer, exclude=own,
                                        stats_topic='~/recorder_stats')
 
@@ -845,11 +694,23 @@ class BipedSim(Node):
         acc = np.zeros_like(pos) if acc is None else acc[:, index]
         eff = None if eff is None else eff[:, index]
         self._received += 1
-        self._send(('points', times, pos, vel, acc, eff, time.monotonic()))
+        self._send(StreamPoints(times, pos, vel, acc, eff, time.monotonic()))
+
+    def _permit_start(self) -> None:
+        """Let simulated time start once the recorder receives the stream (or at once)."""
+        topic = self._stream_sub.topic_name
+        recorder = self._recorder
+        late = time.monotonic() > self._permit_deadline
+        if recorder is None or not recorder.wanted(topic) or recorder.receiving(topic) or late:
+            if late and recorder is not None:
+                self.get_logger().warning(f'the recorder does not receive {topic} after '
+                                          f'{PERMIT_TIMEOUT:g} s: starting anyway')
+            self._send(StartPermit())
+            self._permit_timer.cancel()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
-        self._send(('reset',))
+        self._send(ResetRequest())
         response.success = True
         response.message = 'restarting from the current setpoint at the next tick'
         return response
@@ -865,17 +726,20 @@ class BipedSim(Node):
                 if not self._finished:
                     self._log('error', 'the simulation process ended')
                 return
-            kind = message[0]
             try:
-                if kind == 'tick':
-                    self._publish(*message[1:])
-                elif kind == 'log':
-                    self._log(message[1], message[2])
-                elif kind == 'stats':
-                    self._stats = message[1]
+                if isinstance(message, TickReport):
+                    self._publish(message)
+                elif isinstance(message, ClockRepeat):
+                    self._publish_clock(message.stamp_ns)
+                elif isinstance(message, RateReport):
+                    self._publish_rate(message)
+                elif isinstance(message, LogRecord):
+                    self._log(message.severity, message.text)
+                elif isinstance(message, FinalStats):
+                    self._stats = message.stats
                     return
-                elif kind == 'fatal':
-                    self._log('error', f'simulation process failed:\n{message[1]}')
+                elif isinstance(message, Failure):
+                    self._log('error', f'simulation process failed:\n{message.text}')
                     return
             except Exception as err:        # noqa: B902 -- e.g. the context shut down
                 if self.context.ok() and not failed:
@@ -910,15 +774,43 @@ class BipedSim(Node):
             try:
                 self._recorder.write_direct(publisher.topic_name,
                                             self._templates[key].type_name, data,
-                                            time.time_ns(), _OFFERED)
+                                            self._log_time(stamp), _OFFERED)
             except BagError:
                 pass                                 # finished: shutting down
 
-    def _publish(self, tick: int, stamp: int, t: float, joints: np.ndarray,
-                 state: Optional[SimState], setpoint: Optional[Tuple[np.ndarray, np.ndarray]],
-                 events: List[SimEvent]) -> None:
-        """Publish one tick: ``stamp`` [ns] is the ROS time of simulator time ``t`` [s]."""
-        self._emit('/joint_states', stamp, joints)
+    def _log_time(self, stamp: int) -> int:
+        """Log time [ns] of a message of ours in the bag: simulated time, or the wall clock."""
+        return stamp if self._sim_time else time.time_ns()
+
+    def _publish_clock(self, stamp: int) -> None:
+        """``/clock`` (simulated time only), into the bag too."""
+        self._now_ns = max(self._now_ns, stamp)
+        if self._pub_clock is None:
+            return
+        msg = self._clock_msg
+        msg.clock.sec, msg.clock.nanosec = divmod(int(stamp), _NS)
+        self._pub_clock.publish(msg)
+        if self._recorder is not None:
+            try:
+                self._recorder.write_direct('/clock', 'rosgraph_msgs/msg/Clock',
+                                            serialize_message(msg), stamp, _OFFERED)
+            except BagError:
+                pass                                 # finished: shutting down
+
+    def _publish_rate(self, report: RateReport) -> None:
+        """~/real_time_factor; a warning when the host cannot keep the requested factor."""
+        self._pub_rtf.publish(Float64(data=float(report.achieved)))
+        self._rtf = report.achieved
+        if report.requested > 0 and report.achieved < 0.9 * report.requested:
+            self.get_logger().info(
+                f'simulating at {report.achieved:.2f}x real time (requested '
+                f'{report.requested:g}x; t={report.sim_time:.2f} s): the host is slower, '
+                'simulated time runs slower', throttle_duration_sec=10.0)
+
+    def _publish(self, tick: TickReport) -> None:
+        """Publish one tick (its state, then ``/clock``: a clock follower sees the state)."""
+        stamp, t, state, events = tick.stamp_ns, tick.time, tick.state, tick.events
+        self._emit('/joint_states', stamp, tick.joints)
         if events:
             msg = self._events_message(events, stamp, t)
             self._pubs['events'].publish(msg)
@@ -926,17 +818,23 @@ class BipedSim(Node):
                 try:
                     self._recorder.write_direct(self._pubs['events'].topic_name,
                                                 'diagnostic_msgs/msg/DiagnosticArray',
-                                                serialize_message(msg), time.time_ns(),
+                                                serialize_message(msg), self._log_time(stamp),
                                                 _OFFERED_EVENTS)
                 except BagError:
                     pass
             for event in events:
                 self._log_event(event)
         if state is not None:
-            if tick % self._tf_every == 0:
+            first = self._first_tick is None
+            self._first_tick = tick.tick if first else self._first_tick
+            if first or tick.tick % self._tf_every == 0:
                 self._publish_tf(state, stamp)
-            if tick % self._aux_every == 0:
-                self._publish_aux(state, setpoint, stamp)
+            if first or tick.tick % self._aux_every == 0:
+                self._publish_aux(state, tick.setpoint, stamp)
+        if tick.clock:
+            self._publish_clock(stamp)
+        else:
+            self._now_ns = stamp
 
     def _publish_aux(self, state: SimState, setpoint: Tuple[np.ndarray, np.ndarray],
                      stamp: int) -> None:
@@ -986,7 +884,7 @@ class BipedSim(Node):
         if self._recorder is not None:
             try:
                 self._recorder.write_direct('/tf', TF_TYPE, encode_tf(transforms),
-                                            time.time_ns())
+                                            self._log_time(stamp))
             except BagError:
                 pass                                 # finished: shutting down
         if self._pub_tf is not None:                 # pragma: no cover - needs tf2_msgs
@@ -1039,9 +937,10 @@ class BipedSim(Node):
                 self._process.join(timeout=2.0)
             stats = self._stats
             self._log('info', f'{stats.get("ticks", 0)} ticks, {stats.get("steps", 0)} RK4 '
-                      f'steps, {stats.get("stream_waits", 0)} waits for a late stream, '
-                      f'{stats.get("time_base_shifts", 0)} time base shifts, '
-                      f'{self._received} setpoint messages')
+                      f'steps, {stats.get("stream_waits", 0)} waits for the stream, '
+                      f'{stats.get("pacer_reanchors", 0)} times slower than real time, '
+                      f'{self._received} setpoint messages, simulated time '
+                      f'{self._now_ns * 1e-9:.3f} s')
         if self._recorder is not None:
             self._recorder.finish()
 

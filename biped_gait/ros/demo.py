@@ -2,17 +2,23 @@
 
 ``make demo`` (or ``python -m biped_gait.ros.demo``) starts ``gait_server`` and
 ``biped_sim`` as separate processes over DDS (an own ROS_DOMAIN_ID, discovery on
-localhost), synthesises the gait of the params file through
-``/gait_server/synthesize``, walks ``--steps`` steps, stops both nodes with SIGINT
-and writes ``runs/<timestamp>/``:
+localhost), on simulated time: ``biped_sim`` owns ``/clock`` and runs at
+``--real-time-factor`` (0 = as fast as the host allows), the gait server loads the
+gait of the params file and walks it from the first clock tick (``autostart``), so
+the walk is a function of the gait alone and a slower host only takes longer. After
+``--steps`` touchdowns and the double support that follows, it stops both nodes with
+SIGINT and writes ``runs/<timestamp>/``; the analysis covers the walk up to the end of
+that double support (simulated time), whatever was recorded after it:
 
 * ``bag/`` — the rosbag2/MCAP recording (open it in Foxglove),
 * ``figures/`` — the paper's figures 3-6 and the simulated-vs-planned figures,
 * ``summary.json`` — the numbers of the table printed at the end,
 * ``logs/`` — the nodes' output.
 
-Exit status 0 when the walk succeeded; 1 with a message when something failed
-(a fall, a dropped message, a node that died, a rejected gait, a timeout).
+Exit status 0 when the walk succeeded; 1 with a message on stderr when something
+failed (a fall, a dropped message, a node that died, a rejected gait, a timeout on
+the simulated clock, or simulated time standing still for ``--stall-timeout``
+seconds of wall time).
 """
 
 import argparse
@@ -107,27 +113,33 @@ def print_table(summary: Dict[str, object]) -> None:
     def fmt(v):
         if isinstance(v, float):
             return f'{v:.4g}'
-        return str(v)
+        return 'n/a' if v is None else str(v)
+
+    def pair(a, b, spec):
+        return ' / '.join('n/a' if v is None else format(v, spec) for v in (a, b))
+    sim_torques = [v for v in summary['peak_torques_sim'].values() if v is not None]
     rows = [
         ('steps walked', summary['steps']), ('falls', summary['falls']),
         ('stability margin (plan) [m]', summary['plan']['stability_margin']),
         ('DS ZMP margin (simulated) [m]', summary['ds_zmp_margin_min_m']),
         ('mean speed plan / sim [m/s]',
-         f"{summary['plan']['mean_speed']:.4f} / {summary['mean_speed_sim']:.4f}"),
+         pair(summary['plan']['mean_speed'], summary['mean_speed_sim'], '.4f')),
         ('impact velocity jump (max) [rad/s]', summary['impact_velocity_jump_max']),
         ('peak joint torque (plan) [N m]', summary['plan']['peak_joint_torque']),
-        ('peak joint torque (sim) [N m]', max(summary['peak_torques_sim'].values())),
+        ('peak joint torque (sim) [N m]', max(sim_torques, default=None)),
         ('tracking RMS (max over joints) [rad]', summary['tracking_rms_max_rad']),
         ('max friction ratio (sim) / mu',
-         f"{summary['max_friction_ratio']:.4f} / {summary['friction_coefficient']:g}"),
+         pair(summary['max_friction_ratio'], summary['friction_coefficient'], '.4g')),
         ('touchdown timing error mean / max [ms]',
-         f"{summary['touchdown_timing_error_mean_ms']:.3f} / "
-         f"{summary['touchdown_timing_error_max_ms']:.3f}"),
+         pair(summary['touchdown_timing_error_mean_ms'],
+              summary['touchdown_timing_error_max_ms'], '.3f')),
         ('orbit spectral radius (Poincare map)',
          summary.get('orbital_stability', {}).get('spectral_radius', '?')),
         ('mechanical cost of transport (plan)', summary['plan']['cost_of_transport']),
         ('messages recorded', summary['messages_recorded']),
         ('messages dropped', summary['recorder'].get('dropped', '?')),
+        ('simulated time [s]', summary.get('simulated_time_s')),
+        ('real-time factor', summary.get('real_time_factor')),
         ('wall time [s]', summary['wall_time_s']),
     ]
     width = max(len(r[0]) for r in rows)
@@ -161,16 +173,24 @@ def run(args: argparse.Namespace) -> int:
                                            'RMW_IMPLEMENTATION')})
     procs = Supervisor(run_dir, env)
     rate = str(args.rate)
-    procs.start('gait_server', ['--params-file', str(params_file), '-p', 'autostart:=false',
+    procs.start('gait_server', ['--params-file', str(params_file), '-p', 'autostart:=true',
+                                '-p', 'use_sim_time:=true',
                                 '-p', f'control_rate:={rate}'])
     procs.start('biped_sim', ['-p', f'bag_dir:={bag_dir}', '-p', f'control_rate:={rate}',
                               '-p', f'friction_coefficient:={params.friction_coefficient}',
-                              '-p', f'engine:={args.engine}'])
+                              '-p', f'engine:={args.engine}', '-p', 'use_sim_time:=true',
+                              '-p', f'real_time_factor:={args.real_time_factor}'])
     failures: List[str] = []
+    clock: Dict[str, float] = {}
     import rclpy
+    from rclpy.parameter import Parameter
     from biped_gait.ros.walk_driver import WalkDriver
     rclpy.init(args=[])
-    driver = WalkDriver()
+    driver = WalkDriver(parameter_overrides=[
+        Parameter('use_sim_time', value=True),
+        Parameter('stall_timeout', value=float(args.stall_timeout))])
+    step = planned.gait.step_duration
+    timeout = args.timeout if args.timeout is not None else 2.0 * args.steps * step + 10.0
     try:
         def progress(event: Dict[str, str]) -> None:
             kind = event.get('kind')
@@ -183,11 +203,22 @@ def run(args: argparse.Namespace) -> int:
             elif kind not in ('liftoff',):
                 print(f'[demo] {kind}: {event.get("message", "")}', flush=True)
         driver.on_event = progress
-        print(f'[demo] synthesising and walking {args.steps} steps at {rate} Hz ...', flush=True)
-        outcome = driver.walk(args.steps, values, args.timeout, procs.died)
+        print(f'[demo] walking {args.steps} steps at {rate} Hz on simulated time '
+              f'(real-time factor {args.real_time_factor:g}) ...', flush=True)
+        walk_wall = time.monotonic()
+        outcome = driver.walk(args.steps, None, timeout, procs.died, start=False, stop=False,
+                              startup_timeout=args.stall_timeout)
         if outcome.failure:
             failures.append(outcome.failure)
-        driver.spin_for(0.5)           # let the last double support be recorded
+        else:                          # the last double support, recorded
+            touchdowns = [e for e in outcome.events if e.get('kind') == 'touchdown']
+            end = int(touchdowns[args.steps - 1]['stamp_ns']) * 1e-9 + \
+                planned.gait.parameters.double_support_duration
+            clock['analysed_until_s'] = round(end, 9)
+            driver.wait_clock(end + 0.05 - driver.now())
+        simulated = driver.now()
+        clock['simulated_time_s'] = round(simulated, 6)
+        clock['real_time_factor'] = round(simulated / (time.monotonic() - walk_wall), 3)
     except (RuntimeError, TimeoutError) as err:
         failures.append(str(err))
     finally:
@@ -199,7 +230,9 @@ def run(args: argparse.Namespace) -> int:
     for name, code in codes.items():
         if code not in (0, None, -signal.SIGINT):
             failures.append(f'{name} exited with code {code}; see {procs.logs / name}.log')
-    summary = _analyse(run_dir, bag_dir, planned, params, args, failures)
+    summary = _analyse(run_dir, bag_dir, planned, params, args, failures,
+                       clock.get('analysed_until_s'))
+    summary.update(clock)
     summary['wall_time_s'] = round(time.monotonic() - wall, 2)
     summary['peak_rss_mb'] = peak_rss
     summary['failures'] = failures
@@ -213,10 +246,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _analyse(run_dir: Path, bag_dir: Path, planned, params, args,
-             failures: List[str]) -> Dict[str, object]:
+def _analyse(run_dir: Path, bag_dir: Path, planned, params, args, failures: List[str],
+             end: Optional[float]) -> Dict[str, object]:
     from biped_gait.figures import write_figures
-    from biped_gait.walk_analysis import read_walk, summarize, write_walk_figures
+    from biped_gait.walk_analysis import crop, read_walk, summarize, write_walk_figures
     write_figures(planned.gait, run_dir / 'figures')
     plan = planned.report.as_dict()
     try:
@@ -224,6 +257,8 @@ def _analyse(run_dir: Path, bag_dir: Path, planned, params, args,
     except (OSError, ValueError) as err:
         failures.append(f'cannot read the bag {bag_dir}: {err}')
         return {'plan': plan}
+    if end is not None:
+        record = crop(record, end)
     summary = summarize(record, planned.gait.robot, params.friction_coefficient)
     summary['plan'] = {k: plan[k] for k in ('stability_margin', 'mean_speed', 'T_m', 'V_h1',
                                             'V_h2', 'peak_joint_torque', 'max_friction_ratio',
@@ -258,7 +293,15 @@ def build_parser() -> argparse.ArgumentParser:
                         help='ROS 2 params file with the gait (default config/gait.yaml)')
     parser.add_argument('--rate', type=int, default=500, help='control rate [Hz] (default 500)')
     parser.add_argument('--out', default='runs', help='parent of the run directory')
-    parser.add_argument('--timeout', type=float, default=120.0, help='walk timeout [s]')
+    parser.add_argument('--timeout', type=float, default=None,
+                        help='walk timeout [s] of simulated time (default: twice the '
+                             'duration of the steps, plus 10 s)')
+    parser.add_argument('--stall-timeout', type=float, default=120.0,
+                        help='fail when simulated time stands still this long [s] of wall '
+                             'time (default 120)')
+    parser.add_argument('--real-time-factor', type=float, default=1.0,
+                        help='simulated time per wall time (default 1; 0 = as fast as the '
+                             'host allows)')
     parser.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID to use')
     parser.add_argument('--engine', choices=('paper', 'mujoco'), default='paper',
                         help='dynamics engine of biped_sim (default: the paper model)')

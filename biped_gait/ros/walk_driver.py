@@ -6,12 +6,17 @@ run it (``launch/walk.launch.py``) and the demo can drive it in-process: it call
 ``/gait_server/start``, counts the simulator's touchdowns on ``/biped_sim/events``
 and calls ``/gait_server/stop`` after ``steps`` of them. A ``fall`` event, a
 rejected synthesis or a timeout end the walk with a failure.
+
+Time: ``timeout`` is on the node's clock, which is simulated time with
+``use_sim_time`` true (a slow host makes the walk take longer, not time out); the
+only wall-clock limit is ``stall_timeout``: simulated time standing still that long
+(a simulator that stopped or died) ends the walk.
 """
 
 from dataclasses import dataclass, field
 import sys
 import time
-from typing import Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
@@ -51,12 +56,14 @@ class WalkOutcome:
 class WalkDriver(Node):
     """Client of the gait server and listener of the simulator's events."""
 
-    def __init__(self, server: str = '/gait_server', sim: str = '/biped_sim') -> None:
-        """Create the service clients and the event subscription."""
-        super().__init__('walk_driver')
+    def __init__(self, server: str = '/gait_server', sim: str = '/biped_sim',
+                 **kwargs: Any) -> None:
+        """Create the service clients and the event subscription (``kwargs``: Node's)."""
+        super().__init__('walk_driver', **kwargs)
         self.declare_parameter('steps', 20)
         self.declare_parameter('params_file', str(config_path('gait.yaml')))
         self.declare_parameter('timeout', 120.0)
+        self.declare_parameter('stall_timeout', 120.0)
         self._synthesize = self.create_client(SetParametersAtomically, f'{server}/synthesize')
         self._start = self.create_client(Trigger, f'{server}/start')
         self._stop = self.create_client(Trigger, f'{server}/stop')
@@ -83,22 +90,56 @@ class WalkDriver(Node):
     def _on_joint_states(self, msg: JointState) -> None:
         self.joint_states += 1
 
-    def wait_for_simulator(self, timeout: float, settle: float = 1.0) -> None:
+    def wait_for_simulator(self, timeout: float, settle: float = 1.0,
+                           alive: Callable[[], Optional[str]] = lambda: None) -> None:
         """Wait until the simulator publishes /joint_states, then ``settle`` [s] more.
 
-        The simulator starts from the setpoint it receives first: walking only after
-        it runs keeps its world frame the plan's and lets its recorder subscribe to
-        every topic before the first step.
+        ``timeout`` [s] is wall time (start-up); ``settle`` is on the node's clock
+        (simulated time with ``use_sim_time``). The simulator starts from the
+        setpoint it receives first: walking only after it runs keeps its world frame
+        the plan's and lets its recorder subscribe to every topic before the first
+        step.
         """
         end = time.monotonic() + timeout
         while self.joint_states == 0:
+            died = alive()
+            if died:
+                raise RuntimeError(died)
             if time.monotonic() > end:
                 raise TimeoutError(f'no /joint_states from the simulator after {timeout:g} s')
             self.spin_for(0.05)
-        self.spin_for(settle)
+        self.wait_clock(settle)
+
+    def now(self) -> float:
+        """The node's clock [s] (simulated time with ``use_sim_time``)."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def wait_clock(self, seconds: float, stall_timeout: Optional[float] = None,
+                   until: Callable[[], bool] = lambda: False) -> bool:
+        """Spin until the node's clock advanced ``seconds`` [s] or ``until()`` is true.
+
+        Returns:
+            ``until()``'s last value.
+
+        Raises:
+            TimeoutError: the clock stood still for ``stall_timeout`` [s] of wall time.
+        """
+        stall = float(self.get_parameter('stall_timeout').value) if stall_timeout is None \
+            else stall_timeout
+        end = self.now() + seconds
+        last, moved = self.now(), time.monotonic()
+        while not until() and self.now() < end:
+            self.spin_for(0.05)
+            now = self.now()
+            if now != last:
+                last, moved = now, time.monotonic()
+            elif time.monotonic() - moved > stall:
+                raise TimeoutError(f'the clock stood still at t={now:.3f} s for {stall:g} s '
+                                   'of wall time (is the simulator running?)')
+        return until()
 
     def spin_for(self, seconds: float) -> None:
-        """Process callbacks for ``seconds``."""
+        """Process callbacks for ``seconds`` of wall time."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self._executor.spin_once(timeout_sec=min(0.05, max(end - time.monotonic(), 0)))
@@ -129,28 +170,46 @@ class WalkDriver(Node):
             raise RuntimeError(f'{which} failed: {response.message}')
         return response.message
 
-    def walk(self, steps: int, values: Dict[str, object], timeout: float,
-             alive: Callable[[], Optional[str]] = lambda: None) -> WalkOutcome:
+    def walk(self, steps: int, values: Optional[Dict[str, object]], timeout: float,
+             alive: Callable[[], Optional[str]] = lambda: None, start: bool = True,
+             stop: bool = True, startup_timeout: float = 120.0) -> WalkOutcome:
         """Synthesise, start, wait for ``steps`` touchdowns (or a fall/timeout), stop.
 
-        ``alive`` returns a failure message when a supervised process died.
+        Args:
+            steps: touchdowns to wait for.
+            values: gait parameters for ``~/synthesize``, or None to walk the
+                server's gait as it is.
+            timeout: limit [s] on the node's clock (simulated time with
+                ``use_sim_time``) from the start of the walk.
+            alive: returns a failure message when a supervised process died.
+            start: call ``~/start`` (False: the server walks by itself, e.g.
+                ``autostart`` with ``max_steps``).
+            stop: call ``~/stop`` after the last touchdown.
+            startup_timeout: wall-clock limit [s] for the simulator to come up.
         """
-        self.wait_for_simulator(min(timeout, 60.0))
-        self.synthesize(values)
-        self.trigger('start')
-        end = time.monotonic() + timeout
-        while self.outcome.steps < steps and self.outcome.failure is None:
-            self.spin_for(0.05)
+        self.wait_for_simulator(startup_timeout, settle=0.2 if start else 0.0, alive=alive)
+        if values:
+            self.synthesize(values)
+        if start:
+            self.trigger('start')
+        begin = self.now()
+
+        def done() -> bool:
             died = alive()
-            if died:
+            if died and self.outcome.failure is None:
                 self.outcome.failure = died
-            elif time.monotonic() > end:
-                self.outcome.failure = (f'timeout: {self.outcome.steps} of {steps} steps '
-                                        f'after {timeout:g} s')
+            return self.outcome.steps >= steps or self.outcome.failure is not None
         try:
-            self.trigger('stop')
-        except (RuntimeError, TimeoutError) as err:
+            if not self.wait_clock(timeout, until=done):
+                self.outcome.failure = (f'timeout: {self.outcome.steps} of {steps} steps '
+                                        f'after {self.now() - begin:.3f} s of simulated time')
+        except TimeoutError as err:
             self.outcome.failure = self.outcome.failure or str(err)
+        if stop:
+            try:
+                self.trigger('stop')
+            except (RuntimeError, TimeoutError) as err:
+                self.outcome.failure = self.outcome.failure or str(err)
         return self.outcome
 
 
@@ -164,7 +223,8 @@ def main(args=None) -> int:
         values = read_parameter_file(node.get_parameter('params_file').value)
         node.on_event = lambda e: node.get_logger().info(
             f"{e.get('kind')}: {e.get('message', '')}")
-        outcome = node.walk(steps, values, float(node.get_parameter('timeout').value))
+        outcome = node.walk(steps, values, float(node.get_parameter('timeout').value),
+                            startup_timeout=float(node.get_parameter('stall_timeout').value))
         if outcome.failure:
             node.get_logger().error(outcome.failure)
             code = 1
