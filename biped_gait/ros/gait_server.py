@@ -3,7 +3,8 @@
 Parameters: every gait parameter of :data:`biped_gait.parameters.PARAMETER_SPECS`
 (same names, units, ranges; defaults from ``config/gait.yaml``) and the read-only
 node parameters ``control_rate`` [Hz], ``horizon`` [points], ``frame_id``,
-``autostart``, ``realtime_priority`` and ``robot`` (set them at launch:
+``autostart``, ``realtime_priority``, ``robot``, ``stream_fields`` and ``stamp_mode``
+(:data:`biped_gait.ros.conversions.STREAM_PARAMETERS`; set them at launch:
 ``--ros-args -p control_rate:=1000``).
 
 Every change goes through one path, :meth:`GaitServer._try_apply`: full synthesis
@@ -107,7 +108,7 @@ STATS_WINDOW = 1000
 DEFAULT_REALTIME_PRIORITY = 50
 
 NODE_PARAMETERS = ('control_rate', 'horizon', 'frame_id', 'autostart', 'robot',
-                   'realtime_priority')
+                   'realtime_priority', *conversions.STREAM_PARAMETERS)
 
 _LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
@@ -199,7 +200,8 @@ class GaitServer(Node):
         self._frame_id = str(self._value('frame_id'))
         self._templates = _TemplateCache(self._rate)
         self._trajectory_template = conversions.TrajectoryTemplate(
-            JOINT_NAMES, self._horizon + 1, self._rate)
+            JOINT_NAMES, self._horizon + 1, self._rate,
+            fields=self._value('stream_fields'), stamp_mode=self._value('stamp_mode'))
         self._point_template = conversions.PointTemplate(self._frame_id)
         self._trajectory_template.verify()
         self._point_template.verify()
@@ -268,6 +270,11 @@ class GaitServer(Node):
             (0, 99)))
         self.declare_parameter('robot', 'paper', _node_descriptor(
             "Robot model: 'paper' (Table I), a name in config/robots/ or a YAML path"))
+        for spec in conversions.STREAM_PARAMETERS.values():     # checked by the template
+            descriptor = _node_descriptor(spec.description)
+            descriptor.additional_constraints = spec.constraint
+            self.declare_parameter(spec.name, list(spec.default) if spec.array
+                                   else spec.default, descriptor)
 
     def _declare_gait_parameters(self) -> None:
         defaults = default_parameters().as_dict()
@@ -499,8 +506,9 @@ class GaitServer(Node):
                           conversions.zmp_points(window.zmp[:CHUNK_TICKS])),
                       self._point_template.build(
                           conversions.ros_points(window.com[:CHUNK_TICKS]))]
-            chunk = _Chunk(first, *[conversions.split(conversions.with_stamps(block, stamps))
-                                    for block in blocks], window)
+            stamped = [self._trajectory_template.stamped(blocks[0], stamps)] + \
+                [conversions.with_stamps(block, stamps) for block in blocks[1:]]
+            chunk = _Chunk(first, *[conversions.split(block) for block in stamped], window)
             self._ring.append(chunk)
             return chunk
 
