@@ -8,7 +8,7 @@ compression, and reports messages/s, payload MB/s and the compression ratio
 too, as the floor the wrapper adds to. No ROS is needed (the messages are
 serialised with the rosbags typestore).
 
-Run ``python benchmarks/bench_recorder.py [--messages N]``; :func:`run` returns the
+Run ``python benchmarks/bench_recorder.py [--messages N] [--quick]``; :func:`run` returns the
 rows for a collecting runner.
 """
 
@@ -72,7 +72,8 @@ def _bag_writer(directory: Path, compression: Compression, payloads: List[bytes]
         write('/joint_trajectory', payloads[i % distinct], _T0 + i * _PERIOD_NS)
     writer.finish()
     seconds = time.perf_counter() - start
-    return {'seconds': seconds, 'file_bytes': writer.mcap_path.stat().st_size}
+    return {'seconds': seconds,
+            'file_bytes': sum(path.stat().st_size for path in writer.mcap_paths)}
 
 
 def _raw_mcap(directory: Path, compression: Compression, payloads: List[bytes],
@@ -113,7 +114,8 @@ def run(quick: bool = False, messages: int = DEFAULT_MESSAGES) -> List[Dict[str,
                 seconds = result['seconds']
                 what = ('BagWriter.write loop + finish (summary, metadata.yaml, fsync)'
                         if label == 'bag_writer' else 'mcap.writer.Writer loop + finish')
-                note = f'{messages} msgs of {size:.0f} B, 1 MiB chunks; {what}'
+                note = (f'{messages} msgs of {size:.0f} B, 1 MiB chunks, default split '
+                        f'limits; {what}')
                 name = f'recorder.{label}.{compression.value}'
                 rows += [
                     {'benchmark': f'{name}.rate', 'value': messages / seconds,
@@ -153,7 +155,9 @@ def main() -> None:
     """Print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--messages', type=int, default=DEFAULT_MESSAGES)
-    print(_table(run(parser.parse_args().messages)))
+    parser.add_argument('--quick', action='store_true', help='15 s live runs instead of 60 s')
+    args = parser.parse_args()
+    print(_table(run(quick=args.quick, messages=args.messages)))
 
 
 if __name__ == '__main__':

@@ -5,6 +5,10 @@ Runs gait_server and biped_sim (recording) for ``--minutes`` (default 10) at
 (target 0), missed setpoint ticks in the recorded stream (gaps in the
 ``/joint_trajectory`` stamps; target 0), falls, and the resident-memory growth
 of each process between the end of the warm-up and the end (target < 5 MB).
+The bag is split with the writer's default limits (a new file every 64 MiB or
+10 min, :data:`biped_gait.bag.DEFAULT_MAX_BAG_SIZE`); it is read file by file.
+
+A short smoke run: ``python benchmarks/soak.py --minutes 0.5 --warmup 5``.
 """
 
 import argparse
@@ -20,8 +24,8 @@ import numpy as np
 
 def soak(minutes: float, rate: int, warmup: float = 30.0, quiet: bool = False) -> Dict:
     """Walk ``minutes`` at ``rate`` with recording; return drops, missed ticks, RSS growth."""
+    from biped_gait.bag import bag_files
     from biped_gait.ros.demo import _environment, Supervisor
-    from biped_gait.walk_analysis import find_mcap
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     with tempfile.TemporaryDirectory() as tmp:
@@ -49,20 +53,24 @@ def soak(minutes: float, rate: int, warmup: float = 30.0, quiet: bool = False) -
         final = {n: procs.memory_mb(n, 'VmRSS') for n in procs.procs}
         codes = {n: procs.stop(n, 60) for n in ('biped_sim', 'gait_server')}
         procs.kill_all()
-        stamps, falls = [], 0
-        with open(find_mcap(run_dir / 'bag'), 'rb') as f:
-            reader = make_reader(f, decoder_factories=[DecoderFactory()])
-            for _, ch, _, msg in reader.iter_decoded_messages(
-                    topics=['/joint_trajectory', '/biped_sim/events']):
-                if ch.topic == '/joint_trajectory':
-                    stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
-                else:
-                    falls += sum(1 for s in msg.status if s.name.endswith('fall'))
-            meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        stamps, falls, meta = [], 0, {}
+        files = bag_files(run_dir / 'bag')
+        for path in files:  # in recording order; recorder_stats is in the last one
+            with open(path, 'rb') as f:
+                reader = make_reader(f, decoder_factories=[DecoderFactory()])
+                for _, ch, _, msg in reader.iter_decoded_messages(
+                        topics=['/joint_trajectory', '/biped_sim/events']):
+                    if ch.topic == '/joint_trajectory':
+                        stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+                    else:
+                        falls += sum(1 for s in msg.status if s.name.endswith('fall'))
+                meta.update({m.name: m.metadata for m in reader.iter_metadata()})
+        bag_bytes = sum(p.stat().st_size for p in files)
     period = round(1e9 / rate)
     gaps = np.diff(np.array(stamps, dtype=np.int64)) if len(stamps) > 1 else np.array([])
     return {
         'setpoints': len(stamps), 'falls': falls, 'died': died, 'exit_codes': codes,
+        'bag_files': len(files), 'bag_bytes': bag_bytes,
         'missed_ticks': int(np.sum(np.maximum(np.round(gaps / period) - 1, 0))),
         'dropped': int(meta.get('recorder_stats', {}).get('dropped', -1)),
         'received': int(meta.get('recorder_stats', {}).get('received', -1)),
@@ -82,6 +90,7 @@ def main(argv=None) -> int:
     r = soak(args.minutes, args.rate, args.warmup)
     print(f"[soak] setpoints recorded {r['setpoints']}, missed ticks {r['missed_ticks']}, "
           f"dropped {r['dropped']}, falls {r['falls']}, exit codes {r['exit_codes']}")
+    print(f"[soak] bag: {r['bag_files']} files, {r['bag_bytes'] / 1e6:.1f} MB")
     for name, g in r['rss_growth'].items():
         print(f"[soak] RSS {name}: {r['rss_start'][name]:.1f} -> {r['rss_end'][name]:.1f} MB "
               f'(growth {g:+.2f} MB)')

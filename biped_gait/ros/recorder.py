@@ -21,7 +21,16 @@ package) go in with :meth:`GraphRecorder.write_direct`.
 ``queue_size``                messages between callbacks and the writer (10000)
 ``qos_depth``                 minimum history depth of the subscriptions (1000)
 ``compression``               ``zstd``, ``lz4`` or ``none``
+``max_bag_duration``          start a new ``<name>_<N>.mcap`` after this span of
+                              log time [s]; 0 = never (600)
+``max_bag_size``              start a new file once one has this many bytes; 0 =
+                              never (67108864 = 64 MiB)
 ============================  ==================================================
+
+Receive times (the bag's log times) come from the node's clock, which follows
+``/clock`` when ``use_sim_time`` is true; an embedding node can pass its own
+``clock``. The two split limits work like rosbag2's ``--max-bag-duration`` and
+``--max-bag-size`` (see :class:`~biped_gait.bag.BagWriter`); each split is logged.
 
 Counts per topic (received/written/dropped) go to ``~/stats``
 (``diagnostic_msgs/DiagnosticArray``, 1 Hz) and to the log at the end.
@@ -30,22 +39,26 @@ metadata.yaml); a bad ``bag_dir`` is logged and the process exits with 1.
 """
 
 import importlib
+import math
+from pathlib import Path
 import queue
 import re
 import sys
 import threading
-import time
-from typing import Any, Dict, List, Optional, Sequence, Set
+from typing import Any, Callable, Dict, List, Optional, Sequence, Set, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from biped_gait.bag.writer import BagWriter, Compression, QosProfiles
+from biped_gait.bag.writer import (BagWriter, Compression, DEFAULT_MAX_BAG_DURATION,
+                                   DEFAULT_MAX_BAG_SIZE, QosProfiles)
 from biped_gait.exceptions import BagError
 
 #: Minimum history depth of the recording subscriptions: the headroom [messages] a
@@ -53,13 +66,20 @@ from biped_gait.exceptions import BagError
 DEFAULT_DEPTH = 1000
 #: Default bound of the callback -> writer-thread queue [messages].
 DEFAULT_QUEUE_SIZE = 10000
+#: Upper limits of the split parameters (ranges of their descriptors): one year [s], and
+#: the largest int64 [bytes] (no practical limit).
+MAX_BAG_DURATION_LIMIT = 365 * 24 * 3600.0
+MAX_BAG_SIZE_LIMIT = 2 ** 63 - 1
 #: How often [s] the writer thread checks the flush deadline when idle.
 _IDLE_POLL = 0.1
 _STOP = object()
 
 
 class TopicStats:
-    """Counters of one topic.
+    """Counters of one topic, exact under concurrent updates (one lock).
+
+    The subscription callbacks (executor threads), ``write_direct`` callers and the
+    writer thread all count; read the three together with :meth:`snapshot`.
 
     Attributes:
         received: messages taken from DDS (or passed to ``write_direct``).
@@ -67,12 +87,49 @@ class TopicStats:
         dropped: messages lost because the queue was full or a write failed.
     """
 
-    __slots__ = ('received', 'written', 'dropped')
+    __slots__ = ('_received', '_written', '_dropped', '_lock')
 
     def __init__(self) -> None:
-        self.received = 0
-        self.written = 0
-        self.dropped = 0
+        self._received = 0
+        self._written = 0
+        self._dropped = 0
+        self._lock = threading.Lock()
+
+    def add(self, received: int = 0, written: int = 0, dropped: int = 0) -> None:
+        """Add to the counters (one atomic update)."""
+        with self._lock:
+            self._received += received
+            self._written += written
+            self._dropped += dropped
+
+    def snapshot(self) -> Tuple[int, int, int]:
+        """``(received, written, dropped)``, read together."""
+        with self._lock:
+            return self._received, self._written, self._dropped
+
+    @property
+    def received(self) -> int:
+        """Messages received."""
+        return self._received
+
+    @property
+    def written(self) -> int:
+        """Messages written."""
+        return self._written
+
+    @property
+    def dropped(self) -> int:
+        """Messages dropped."""
+        return self._dropped
+
+
+def _totals(stats: Sequence[TopicStats]) -> TopicStats:
+    """One TopicStats with the sums of ``stats``."""
+    total = TopicStats()
+    for one in stats:
+        received, written, dropped = one.snapshot()
+        total.add(received, written, dropped)
+    return total
 
 
 def compile_patterns(patterns: Sequence[str]) -> List['re.Pattern[str]']:
@@ -168,6 +225,9 @@ class GraphRecorder:
         stats_topic: where to publish the counters as a DiagnosticArray every
             ``stats_period`` [s]; None publishes nothing (see :meth:`diagnostics`).
         stats_period: [s].
+        clock: the receive time [ns] of recorded messages (their log time in the bag);
+            default: the node's clock, ``node.get_clock().now().nanoseconds``, which
+            follows ``/clock`` when ``use_sim_time`` is true.
 
     Raises:
         ValueError: an invalid pattern or period.
@@ -177,7 +237,8 @@ class GraphRecorder:
     def __init__(self, node: Node, writer: BagWriter, *, include: Sequence[str] = (),
                  exclude: Sequence[str] = (), discovery_period: float = 0.5,
                  queue_size: int = DEFAULT_QUEUE_SIZE, depth: int = DEFAULT_DEPTH,
-                 stats_topic: Optional[str] = None, stats_period: float = 1.0) -> None:
+                 stats_topic: Optional[str] = None, stats_period: float = 1.0,
+                 clock: Optional[Callable[[], int]] = None) -> None:
         if not discovery_period > 0:
             raise ValueError(f'{discovery_period=} must be > 0 s')
         if queue_size < 1:
@@ -186,6 +247,12 @@ class GraphRecorder:
             raise ValueError(f'{depth=} must be >= 1')
         self.node = node
         self.writer = writer
+        if clock is None:
+            node_clock = node.get_clock()
+
+            def clock() -> int:
+                return node_clock.now().nanoseconds
+        self.clock: Callable[[], int] = clock
         self._include = compile_patterns(include)
         self._exclude = compile_patterns(exclude)
         self._depth = int(depth)
@@ -203,12 +270,17 @@ class GraphRecorder:
         self._thread = threading.Thread(target=self._write_loop, name='bag_writer',
                                         daemon=True)
         self._thread.start()
-        self._discovery_timer = node.create_timer(discovery_period, self.discover)
+        # Graph polling and statistics run on the wall clock: with use_sim_time, a node
+        # clock that waits for /clock would not fire before the simulation starts.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._discovery_timer = node.create_timer(discovery_period, self.discover,
+                                                  clock=steady)
         self._stats_publisher = None
         self._stats_timer = None
         if stats_topic is not None:
             self._stats_publisher = node.create_publisher(DiagnosticArray, stats_topic, 10)
-            self._stats_timer = node.create_timer(stats_period, self._publish_stats)
+            self._stats_timer = node.create_timer(stats_period, self._publish_stats,
+                                                  clock=steady)
 
     # -- discovery ------------------------------------------------------------------------------
 
@@ -235,6 +307,11 @@ class GraphRecorder:
                                 'not recorded until it has one')
                 continue
             self._subscribe(name, type_names[0])
+
+    def receiving(self, name: str) -> bool:
+        """Whether topic ``name`` is subscribed and matched with at least one publisher."""
+        subscription = self._subscriptions.get(name)
+        return subscription is not None and subscription.get_publisher_count() > 0
 
     def _subscribe(self, name: str, type_name: str) -> None:
         publishers = self.node.get_publishers_info_by_topic(name)
@@ -268,14 +345,15 @@ class GraphRecorder:
 
     def _make_callback(self, name: str, stats: TopicStats) -> Any:
         put = self._queue.put_nowait
-        now = time.time_ns
+        now = self.clock
+        count = stats.add
 
         def callback(data: bytes) -> None:
-            stats.received += 1
+            count(received=1)
             try:
                 put((name, data, now()))
             except queue.Full:
-                stats.dropped += 1
+                count(dropped=1)
         return callback
 
     def _warn_mixed(self, name: str, offered: Sequence[QoSProfile]) -> None:
@@ -294,7 +372,8 @@ class GraphRecorder:
 
     # -- direct writes and pass-throughs --------------------------------------------------------
 
-    def write_direct(self, topic: str, type_name: str, data: bytes, log_time_ns: int,
+    def write_direct(self, topic: str, type_name: str, data: bytes,
+                     log_time_ns: Optional[int] = None,
                      offered_qos: QosProfiles = None) -> bool:
         """Record one pre-serialised message of a topic that is not subscribed.
 
@@ -306,7 +385,7 @@ class GraphRecorder:
             topic: topic name.
             type_name: ``pkg/msg/Name``.
             data: CDR bytes.
-            log_time_ns: [ns since the epoch].
+            log_time_ns: [ns since the epoch]; None: now on the recorder's ``clock``.
             offered_qos: QoS recorded for the topic (default: reliable, volatile,
                 keep-last 100, as a tf2 broadcaster offers).
 
@@ -333,11 +412,12 @@ class GraphRecorder:
                 self.stats.setdefault(topic, TopicStats())
                 self._direct.add(topic)
         stats = self.stats[topic]
-        stats.received += 1
+        stats.add(received=1)
+        log_time = self.clock() if log_time_ns is None else int(log_time_ns)
         try:
-            self._queue.put_nowait((topic, data, int(log_time_ns)))
+            self._queue.put_nowait((topic, data, log_time))
         except queue.Full:
-            stats.dropped += 1
+            stats.add(dropped=1)
             return False
         return True
 
@@ -366,13 +446,13 @@ class GraphRecorder:
             try:
                 write(topic, data, log_time)
             except Exception as err:  # BagError (I/O), or anything: keep draining the queue
-                self.stats[topic].dropped += 1
+                self.stats[topic].add(dropped=1)
                 if self._write_error is None:
                     self._write_error = err if isinstance(err, BagError) else BagError(
                         str(self.writer.path), f'write failed: {err!r}')
                     self.node.get_logger().error(f'bag write failed, dropping: {err}')
                 continue
-            self.stats[topic].written += 1
+            self.stats[topic].add(written=1)
 
     def _flush_if_due(self) -> None:
         try:
@@ -386,27 +466,21 @@ class GraphRecorder:
 
     def final_counts(self) -> Dict[str, str]:
         """Totals and per-topic counts as MCAP metadata (``recorder_stats``) strings."""
-        totals = TopicStats()
+        received = written = dropped = 0
         out: Dict[str, str] = {}
         for topic, stats in sorted(self.stats.items()):
-            totals.received += stats.received
-            totals.written += stats.written
-            totals.dropped += stats.dropped
-            out[f'{topic}.received'] = str(stats.received)
-            out[f'{topic}.dropped'] = str(stats.dropped)
-        out.update(received=str(totals.received), written=str(totals.written),
-                   dropped=str(totals.dropped))
+            r, w, d = stats.snapshot()
+            received, written, dropped = received + r, written + w, dropped + d
+            out[f'{topic}.received'] = str(r)
+            out[f'{topic}.dropped'] = str(d)
+        out.update(received=str(received), written=str(written), dropped=str(dropped))
         return out
 
     def diagnostics(self) -> DiagnosticArray:
         """The counters as a DiagnosticArray: one status for the bag, one per topic."""
         array = DiagnosticArray()
         array.header.stamp = self.node.get_clock().now().to_msg()
-        totals = TopicStats()
-        for stats in self.stats.values():
-            totals.received += stats.received
-            totals.written += stats.written
-            totals.dropped += stats.dropped
+        totals = _totals(list(self.stats.values()))
         if self._write_error is not None:
             level, message = DiagnosticStatus.ERROR, str(self._write_error)
         elif totals.dropped:
@@ -433,8 +507,9 @@ class GraphRecorder:
 
     def summary(self) -> str:
         """One line per topic: received, written and dropped counts."""
-        lines = [f'{topic}: received {s.received}, written {s.written}, dropped {s.dropped}'
-                 for topic, s in sorted(self.stats.items())]
+        lines = [f'{topic}: received {r}, written {w}, dropped {d}'
+                 for topic, (r, w, d) in sorted((t, s.snapshot())
+                                                for t, s in self.stats.items())]
         return '\n'.join(lines) if lines else '(no topics)'
 
     # -- end ------------------------------------------------------------------------------------
@@ -484,9 +559,8 @@ class GraphRecorder:
 
 
 def _counter_values(stats: TopicStats) -> List[KeyValue]:
-    return [KeyValue(key='received', value=str(stats.received)),
-            KeyValue(key='written', value=str(stats.written)),
-            KeyValue(key='dropped', value=str(stats.dropped))]
+    return [KeyValue(key=key, value=str(value))
+            for key, value in zip(('received', 'written', 'dropped'), stats.snapshot())]
 
 
 class Recorder(Node):
@@ -512,6 +586,14 @@ class Recorder(Node):
         depth = self._declare_number('qos_depth', DEFAULT_DEPTH,
                                      'minimum subscription history depth [messages]')
         compression = self._declare('compression', 'zstd', 'zstd, lz4 or none')
+        max_duration = self._declare_number(
+            'max_bag_duration', DEFAULT_MAX_BAG_DURATION,
+            'start a new .mcap file after this span of log time [s]; 0 = never',
+            floating_range=(0.0, MAX_BAG_DURATION_LIMIT))
+        max_size = self._declare_number(
+            'max_bag_size', DEFAULT_MAX_BAG_SIZE,
+            'start a new .mcap file once one has this many bytes; 0 = never',
+            integer_range=(0, MAX_BAG_SIZE_LIMIT))
         try:
             compression_value = Compression(str(compression).lower())
         except ValueError:
@@ -523,23 +605,48 @@ class Recorder(Node):
         for name, value in (('queue_size', queue_size), ('qos_depth', depth)):
             if value != int(value) or value < 1:
                 raise ValueError(f'{name}: {value} must be an integer >= 1')
+        if not (math.isfinite(max_duration) and 0 <= max_duration <= MAX_BAG_DURATION_LIMIT):
+            raise ValueError(f'max_bag_duration: {max_duration} must be in 0 .. '
+                             f'{MAX_BAG_DURATION_LIMIT:g} s (0 = no split by duration)')
+        if (not math.isfinite(max_size) or max_size != int(max_size)
+                or not 0 <= max_size <= MAX_BAG_SIZE_LIMIT):
+            raise ValueError(f'max_bag_size: {max_size} must be an integer in 0 .. '
+                             f'{MAX_BAG_SIZE_LIMIT} bytes (0 = no split by size)')
         compile_patterns([*include, *exclude])  # fail before creating the bag directory
         self.writer = BagWriter(bag_dir, compression=compression_value,
-                                flush_period_s=float(flush))
+                                flush_period_s=float(flush),
+                                max_bag_duration=float(max_duration),
+                                max_bag_size=int(max_size), on_split=self._on_split)
         self.graph = GraphRecorder(self, self.writer, include=include, exclude=exclude,
                                    discovery_period=float(discovery),
                                    queue_size=int(queue_size), depth=int(depth),
                                    stats_topic='~/stats')
         self.get_logger().info(f'recording into {self.writer.path}')
 
+    def _on_split(self, closed: Path, opened: Path) -> None:
+        self.get_logger().info(f'bag split: {closed.name} finished, writing {opened.name}')
+
     def _declare(self, name: str, default: Any, description: str) -> Any:
         descriptor = ParameterDescriptor(description=description, read_only=True)
         return self.declare_parameter(name, default, descriptor).value
 
-    def _declare_number(self, name: str, default: float, description: str) -> float:
-        """A numeric parameter that accepts integer and floating-point overrides."""
+    def _declare_number(self, name: str, default: float, description: str,
+                        floating_range: Optional[Tuple[float, float]] = None,
+                        integer_range: Optional[Tuple[int, int]] = None) -> float:
+        """A numeric parameter that accepts integer and floating-point overrides.
+
+        The ranges go into the descriptor (``ros2 param describe`` shows them; rclpy
+        checks a double against ``floating_range``, an integer against
+        ``integer_range``); the caller validates the value for both types.
+        """
         descriptor = ParameterDescriptor(description=description, read_only=True,
                                          dynamic_typing=True)
+        if floating_range is not None:
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=floating_range[0], to_value=floating_range[1], step=0.0)]
+        if integer_range is not None:
+            descriptor.integer_range = [IntegerRange(
+                from_value=integer_range[0], to_value=integer_range[1], step=1)]
         value = self.declare_parameter(name, default, descriptor).value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f'{name}: {value!r} is not a number')
