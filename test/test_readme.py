@@ -4,6 +4,7 @@ from pathlib import Path
 import re
 
 from biped_gait.parameters import default_parameters, PARAMETER_SPECS
+from biped_gait.ros.conversions import STREAM_PARAMETERS
 
 README = (Path(__file__).resolve().parent.parent / 'README.md').read_text()
 
@@ -24,6 +25,16 @@ def test_every_gait_parameter_is_documented_with_its_range_and_default():
         assert ('`auto`' in limits) == spec.auto
         value = defaults[name]
         assert default == (f'`{value}`' if isinstance(value, str) else f'{value:g}')
+
+
+def test_stream_format_parameters_are_documented_with_their_values_and_default():
+    """Each STREAM_PARAMETERS entry has a README row: its type, every value, its default."""
+    for name, spec in STREAM_PARAMETERS.items():
+        kind, values, default = _row(name)[:3]
+        assert kind == ('string array' if spec.array else 'string')
+        assert re.findall(r'`(\w+)`', values.split(';')[0]) == list(spec.choices)
+        expected = f'[{", ".join(spec.default)}]' if spec.array else spec.default
+        assert default == f'`{expected}`'
 
 
 def test_documented_topics_exist_in_the_nodes():
