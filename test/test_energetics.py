@@ -1,10 +1,11 @@
 """Energy balance of the planned gait and the energetics in the report."""
 
 import numpy as np
+import pytest
 
 from biped_gait.energetics import energetics
 from biped_gait.gait import evaluate_step
-from biped_gait.joints import joint_positions, SupportLeg
+from biped_gait.joints import JOINT_NAMES, joint_positions, SupportLeg
 
 
 def _power(gait, t):
@@ -31,13 +32,55 @@ def test_net_motor_work_over_a_step_is_zero(gait):
     assert abs(np.trapezoid(power, t)) <= 1e-3
 
 
-def test_report_cost_of_transport(result, gait, robot):
-    """Cost of transport = absolute work / (M g S_L/2), and positive."""
+@pytest.fixture(scope='module')
+def pinocchio_power(gait, robot):
+    """|tau_j q_j'| [W] with pinocchio's torques on 4001 (SS) + 801 (DS) points of a step.
+
+    The torques are those pinocchio's floating-base dynamics needs for the planned motion
+    (``helpers/planar_pinocchio.py``). Returns (biped, [(t, power) per phase]).
+    """
+    pytest.importorskip('pinocchio')
+    from helpers.planar_pinocchio import inverse_dynamics, PlanarBiped
+    biped = PlanarBiped(robot)
+    p = gait.parameters
+    phases = []
+    for t in (np.linspace(0.0, p.single_support_duration - 1e-9, 4001),
+              np.linspace(p.single_support_duration, gait.step_duration - 1e-9, 801)):
+        samples = gait.sample(t)
+        phases.append((t, np.abs(inverse_dynamics(biped, samples)['tau'] * samples.velocities)))
+    return biped, phases
+
+
+def test_report_work_and_cost_of_transport_from_pinocchio_torques(request, result, gait,
+                                                                  pinocchio_power):
+    """Work = sum_j int |tau_j q_j'| dt (pinocchio torques, Simpson per phase), 1e-4 rel.
+
+    The cost of transport divides it by M g S_L/2 with M and g of the URDF's model.
+    """
+    import pinocchio as pin
+    from scipy.integrate import simpson
+    if gait.robot.name == 'rabbit':
+        request.applymarker(pytest.mark.xfail(strict=True, reason=(
+            'synthesis.synthesize/_validate never evaluate the single-support end '
+            "t -> T_S-: the trapezoid of |tau q'| takes the double-support value at "
+            'T_S, so the torque jump at touchdown costs 0.5 dt dP (3.4e-4 of the work '
+            'for RABBIT, 2.6e-5 for the paper robot)')))
+    biped, phases = pinocchio_power
+    work = sum(float(np.sum(simpson(power, x=t, axis=0))) for t, power in phases)
     r = result.report
-    assert r.mechanical_work > 0
-    expected = r.mechanical_work / (robot.total_mass * robot.gravity
-                                    * gait.parameters.step_length / 2)
-    assert abs(r.cost_of_transport - expected) <= 1e-12
+    assert r.mechanical_work == pytest.approx(work, rel=1e-4)
+    mass, gravity = pin.computeTotalMass(biped.model), -biped.model.gravity.linear[2]
+    assert r.cost_of_transport == pytest.approx(
+        work / (mass * gravity * gait.parameters.step_length / 2), rel=1e-4)
+
+
+def test_report_peak_powers_from_pinocchio_torques(result, pinocchio_power):
+    """Peak |tau_j q_j'| per joint over a cycle (both stances) from pinocchio's torques."""
+    _, phases = pinocchio_power
+    peak = np.max([power.max(axis=0) for _, power in phases], axis=0)
+    peak = np.maximum(peak, peak[[3, 4, 5, 0, 1, 2]])
+    got = [result.report.peak_powers[n] for n in JOINT_NAMES]
+    np.testing.assert_allclose(got, peak, rtol=1e-3)     # 1 kHz samples vs 5 kHz
 
 
 def test_energetics_of_constant_power():

@@ -1,10 +1,16 @@
-"""ZMP, CoM, stability margin and friction, cross-checked against the inverse dynamics."""
+"""ZMP, stability margin and friction, against the inverse dynamics and pinocchio.
+
+The independent reference is the centre of pressure of the ground forces (and the
+stance ankle's moment) that pinocchio's floating-base dynamics needs for the planned
+joint motion (``helpers/planar_pinocchio.py``).
+"""
 
 import numpy as np
+import pytest
 
 from biped_gait.gait import evaluate_step
-from biped_gait.joints import Phase
-from biped_gait.zmp import centre_of_mass, friction_ratio, segment_margin
+from biped_gait.joints import JOINT_NAMES, Phase
+from biped_gait.zmp import friction_ratio, segment_margin
 
 
 def _step(gait, n=701):
@@ -19,9 +25,51 @@ def test_zmp_inside_support_segment_in_double_support(gait):
     assert np.all(z > 0.0) and np.all(z < gait.parameters.step_length / 2)
 
 
-def test_margin_bounded_by_quarter_step(result, params):
-    """The stability margin is positive and at most S_L/4."""
-    assert 0.0 < result.report.stability_margin <= params.step_length / 4
+@pytest.fixture(scope='module')
+def pinocchio_step(gait, robot):
+    """Samples of one step (left stance) at 5 kHz per phase, with pinocchio's forces."""
+    pytest.importorskip('pinocchio')
+    from helpers.planar_pinocchio import inverse_dynamics, PlanarBiped
+    p = gait.parameters
+    t = np.r_[np.linspace(0.0, p.single_support_duration - 1e-9, 3001),
+              np.linspace(p.single_support_duration, gait.step_duration - 1e-9, 501)]
+    samples = gait.sample(t)
+    return samples, inverse_dynamics(PlanarBiped(robot), samples)
+
+
+def _pinocchio_cop(samples, ref):
+    """Centre of pressure [m] of pinocchio's tip forces (an ankle torque adds tau_a / F_z)."""
+    fz = ref['left'][:, 1] + ref['right'][:, 1]
+    moment = sum(samples_tip[:, 0] * ref[side][:, 1] + ref['tau'][:, JOINT_NAMES.index(
+        f'{side}_ankle')] for side, samples_tip in (('left', samples.left_tip),
+                                                    ('right', samples.right_tip)))
+    return moment / fz
+
+
+def test_zmp_is_the_centre_of_pressure_of_pinocchio_forces(pinocchio_step):
+    """The gait's ZMP = the CoP of the contact forces pinocchio needs, both phases (1e-9 m)."""
+    samples, ref = pinocchio_step
+    assert np.max(np.abs(_pinocchio_cop(samples, ref) - samples.zmp)) <= 1e-9
+
+
+def test_report_margin_is_the_pinocchio_cop_margin(pinocchio_step, result, params):
+    """The stability margin = min over DS of the pinocchio CoP's distance to the nearer tip."""
+    samples, ref = pinocchio_step
+    double = samples.phase == Phase.DOUBLE_SUPPORT
+    cop = _pinocchio_cop(samples, ref)[double]
+    margin = np.min(np.minimum(cop - samples.left_tip[double, 0],
+                               samples.right_tip[double, 0] - cop))
+    assert result.report.stability_margin == pytest.approx(margin, abs=1e-6)
+
+
+def test_report_friction_and_normal_force_are_pinocchio_forces(pinocchio_step, result):
+    """The report's max |F_x/F_y| and min F_y over tips in contact are pinocchio's (1e-4)."""
+    samples, ref = pinocchio_step
+    double = samples.phase == Phase.DOUBLE_SUPPORT
+    forces = np.concatenate([ref['left'], ref['right'][double]])
+    assert result.report.max_friction_ratio == pytest.approx(
+        np.max(np.abs(forces[:, 0] / forces[:, 1])), rel=1e-4)
+    assert result.report.min_normal_force == pytest.approx(np.min(forces[:, 1]), rel=1e-4)
 
 
 def test_zmp_equals_centre_of_pressure_in_double_support(gait):
@@ -40,18 +88,6 @@ def test_zmp_equals_centre_of_pressure_in_single_support(gait):
     ankle = ev['tau'][single, 2]          # left ankle = stance ankle of step 0
     cop = ankle / ev['rear_force'][single, 1]
     assert np.max(np.abs(cop - ev['zmp'][single])) <= 1e-9
-
-
-def test_total_vertical_force_is_weight_plus_inertia(gait, robot):
-    """Sum of tip normal forces = M g + M y_com'' (CoM acceleration by finite differences)."""
-    h = 1e-4
-    t = np.linspace(0.05, 0.55, 11)
-    ev = evaluate_step(gait, t)
-    com = [centre_of_mass(evaluate_step(gait, t + s)['motion'].theta, robot)[:, 1]
-           for s in (-h, 0.0, h)]
-    acc = (com[0] - 2 * com[1] + com[2]) / h ** 2
-    total = ev['rear_force'][:, 1] + ev['front_force'][:, 1]
-    assert np.max(np.abs(total - robot.total_mass * (robot.gravity + acc))) <= 1e-3
 
 
 def test_friction_ratio_and_pulling():
