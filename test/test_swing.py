@@ -49,11 +49,25 @@ def test_symmetric_case_matches_closed_form():
     assert np.max(np.abs(sw.position(0.6 * tau)[:, 1] - expected)) <= 1e-12
 
 
-def test_height_maximal_at_t_m():
-    """H_m is the maximum of y_a over the swing for the paper's gait."""
-    sw = solve_swing(0.72, 0.6, 0.05, 0.0)
-    y = sw.position(np.linspace(0, 0.6, 2001))[:, 1]
-    assert np.max(y) <= 0.05 + 1e-12
+@pytest.mark.parametrize('s_l, t_s, h_m', [(0.72, 0.6, 0.05), (0.5, 0.8, 0.08),
+                                           (1.0, 1.2, 0.15), (0.3, 0.4, 0.02)])
+def test_apex_is_h_m_at_t_m_for_every_accepted_s_m(s_l, t_s, h_m):
+    """For every S_m the solver accepts, the swing's highest point is H_m, at T_m and x = S_m."""
+    t = np.linspace(0.0, t_s, 20001)
+    accepted = []
+    for s_m in np.linspace(-0.49, 0.49, 99) * s_l:
+        try:
+            sw = solve_swing(s_l, t_s, h_m, s_m)
+        except InfeasibleGaitError:
+            continue
+        accepted.append(s_m)
+        y = sw.position(t)[:, 1]
+        k = int(np.argmax(y))
+        assert y[k] <= h_m + 1e-12, s_m
+        assert t[k] == pytest.approx(sw.t_m, abs=t_s / 20000), s_m
+        assert sw.position(sw.t_m)[0] == pytest.approx(s_m, abs=1e-12)
+        assert np.all(y[1:-1] > 0.0), s_m                  # above the ground in between
+    assert min(accepted) < -0.05 * s_l and max(accepted) > 0.05 * s_l     # S_m != 0 covered
 
 
 def test_tip_below_ground_rejected():

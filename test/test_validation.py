@@ -99,23 +99,27 @@ def test_optimised_margin_is_a_local_maximum(params, robot, result):
         assert r.report.stability_margin <= best + 1e-6
 
 
-def _value(spec):
+def _in_range(spec):
+    return st.floats(spec.minimum, spec.maximum)
+
+
+def _bad_value(spec):
     span = spec.maximum - spec.minimum
     return st.one_of(
-        st.floats(spec.minimum - 0.2 * span, spec.maximum + 0.2 * span),
-        st.sampled_from([math.nan, math.inf, -math.inf, 'x', None]))
+        st.floats(spec.minimum - 0.2 * span, spec.minimum, exclude_max=True),
+        st.floats(spec.maximum, spec.maximum + 0.2 * span, exclude_min=True),
+        st.sampled_from([math.nan, math.inf, -math.inf, 'x']))
 
 
-@settings(max_examples=150, deadline=None)
-@given(st.fixed_dictionaries({}, optional={name: _value(spec)
-                                           for name, spec in PARAMETER_SPECS.items()}))
-def test_every_input_is_a_valid_gait_or_a_named_rejection(params, robot, changes):
-    """Over the parameter space: either a gait meeting every constraint or a named error."""
-    try:
-        r = synthesize(GaitParameters.from_mapping(changes, params), robot)
-    except InvalidParameterError as err:
-        assert err.parameters and all(n in PARAMETER_SPECS for n in err.parameters)
-        return
+IN_RANGE = st.fixed_dictionaries({}, optional={name: _in_range(spec)
+                                               for name, spec in PARAMETER_SPECS.items()})
+BAD = st.one_of(st.none(), st.sampled_from(sorted(PARAMETER_SPECS)).flatmap(
+    lambda name: st.tuples(st.just(name), _bad_value(PARAMETER_SPECS[name]))))
+#: Fixed example sequence (no database, derandomised): the shares below are reproducible.
+EXAMPLES = settings(max_examples=150, deadline=None, derandomize=True, database=None)
+
+
+def _check_gait(r):
     g = r.gait
     s = g.sample(np.linspace(0.0, g.cycle_duration, 200, endpoint=False))
     assert np.all(np.isfinite(s.positions)) and np.all(np.isfinite(s.efforts))
@@ -126,27 +130,95 @@ def test_every_input_is_a_valid_gait_or_a_named_rejection(params, robot, changes
     assert np.all(s.swing_tip[:, 1] >= -1e-12)
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.fixed_dictionaries({
+def test_every_input_is_a_valid_gait_or_a_named_rejection(params, robot):
+    """Over the parameter space: a gait meeting every constraint or an error naming parameters.
+
+    A bad value (outside its range, NaN, inf, not a number) is rejected naming that
+    parameter. Of the in-range combinations at least 5 % (and 5) are accepted gaits, so
+    the property is not met by rejecting everything.
+    """
+    counts = {'accepted': 0, 'rejected': 0, 'bad': 0}
+
+    @EXAMPLES
+    @given(changes=IN_RANGE, bad=BAD)
+    def check(changes, bad):
+        if bad is not None:
+            changes = {**changes, bad[0]: bad[1]}
+        try:
+            r = synthesize(GaitParameters.from_mapping(changes, params), robot)
+        except InvalidParameterError as err:
+            assert err.parameters and all(n in PARAMETER_SPECS for n in err.parameters)
+            if bad is not None:
+                assert bad[0] in err.parameters, (bad, err.parameters)
+                counts['bad'] += 1
+            else:
+                counts['rejected'] += 1
+            return
+        assert bad is None, f'{bad} accepted'
+        _check_gait(r)
+        counts['accepted'] += 1
+
+    check()
+    assert counts['bad'] >= 20
+    in_range = counts['accepted'] + counts['rejected']
+    assert counts['accepted'] >= max(5, 0.05 * in_range), counts
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    'synthesis names fixed parameter lists per condition: changing only step_length '
+    '(0.05) gives a DS-margin error naming the hip velocities/offsets and T_D; only '
+    'hip_offset_single (0.0, RABBIT) a slip error naming mu, S_L, T_S; given hip '
+    'velocities with a long T_S a leg-reach error (kinematics.leg_ik) naming H_h, S_L and '
+    'the offsets - never the parameter that was changed'))
+def test_every_rejection_names_a_changed_parameter(params, robot):
+    """A rejected in-range combination names at least one of the parameters it changed."""
+    @EXAMPLES
+    @given(changes=IN_RANGE)
+    def check(changes):
+        try:
+            synthesize(GaitParameters.from_mapping(changes, params), robot)
+        except InvalidParameterError as err:
+            assert set(err.parameters) & set(changes), (changes, err.parameters)
+
+    check()
+
+
+NEAR_PAPER = st.fixed_dictionaries({
     'step_length': st.floats(0.4, 0.8), 'single_support_duration': st.floats(0.4, 1.0),
     'double_support_duration': st.floats(0.05, 0.3), 'swing_clearance': st.floats(0.01, 0.1),
     'hip_height': st.floats(0.5, 0.6), 'hip_offset_single': st.floats(0.05, 0.2),
-    'hip_offset_double': st.floats(0.05, 0.2)}))
-def test_near_the_paper_gaits_satisfy_their_constraints(params, robot, changes):
-    """Near the paper's gait, accepted gaits meet eqs (2)-(12), (16)-(23) and FK(IK)."""
+    'hip_offset_double': st.floats(0.05, 0.2)})
+
+
+def test_near_the_paper_gaits_satisfy_their_constraints(params, robot):
+    """Near the paper's gait, accepted gaits meet eqs (2)-(12), (16)-(23) and FK(IK).
+
+    At least a third of the 60 examples must be accepted, and every rejection names one
+    of the parameters that were changed.
+    """
     from biped_gait.kinematics import points
-    try:
-        r = synthesize(GaitParameters.from_mapping(changes, params), robot)
-    except InvalidParameterError as err:
-        assert err.parameters
-        return
-    g = r.gait
-    p = g.parameters
-    sw, hip = g.swing, g.hip
-    assert abs(sw.position(sw.t_m)[1] - p.swing_clearance) <= 1e-9
-    assert abs(sw.position(p.single_support_duration)[0] - p.step_length / 2) <= 1e-9
-    assert abs(hip.double(p.double_support_duration, 1)[0] - p.hip_velocity_start) <= 1e-9
-    assert abs(hip.single(p.single_support_duration)[0] - p.hip_offset_double) <= 1e-9
-    s = g.sample(np.linspace(0.0, g.step_duration, 100, endpoint=False))
-    pts = points(s.theta, robot, s.stance_tip)
-    assert np.max(np.abs(pts['swing_tip'] - s.swing_tip)) <= 1e-9
+    counts = {'accepted': 0, 'rejected': 0}
+
+    @settings(max_examples=60, deadline=None, derandomize=True, database=None)
+    @given(NEAR_PAPER)
+    def check(changes):
+        try:
+            r = synthesize(GaitParameters.from_mapping(changes, params), robot)
+        except InvalidParameterError as err:
+            assert set(err.parameters) & set(changes), (changes, err.parameters)
+            counts['rejected'] += 1
+            return
+        counts['accepted'] += 1
+        g = r.gait
+        p = g.parameters
+        sw, hip = g.swing, g.hip
+        assert abs(sw.position(sw.t_m)[1] - p.swing_clearance) <= 1e-9
+        assert abs(sw.position(p.single_support_duration)[0] - p.step_length / 2) <= 1e-9
+        assert abs(hip.double(p.double_support_duration, 1)[0] - p.hip_velocity_start) <= 1e-9
+        assert abs(hip.single(p.single_support_duration)[0] - p.hip_offset_double) <= 1e-9
+        s = g.sample(np.linspace(0.0, g.step_duration, 100, endpoint=False))
+        pts = points(s.theta, robot, s.stance_tip)
+        assert np.max(np.abs(pts['swing_tip'] - s.swing_tip)) <= 1e-9
+
+    check()
+    assert counts['accepted'] >= (counts['accepted'] + counts['rejected']) / 3, counts
