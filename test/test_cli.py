@@ -80,3 +80,33 @@ def test_figures_written(tmp_path):
                 'fig5_double_support_zmp.png', 'fig6_stick_diagram.png'):
         assert fig in names
         assert (tmp_path / fig).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_stability_reports_the_library_analysis():
+    """``stability --json``: exit 0, a stable orbit, the numbers of ``stability.analyse``."""
+    from biped_gait.stability import analyse
+    proc = _run('stability', '--json')
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    lib = analyse(synthesize(default_parameters()).gait)
+    assert out['stable'] is True and out['spectral_radius'] < 1e-3
+    assert out['spectral_radius'] == pytest.approx(max(out['eigenvalue_moduli']), rel=1e-12)
+    assert len(out['eigenvalues']) == 10 and (out['kp'], out['kd']) == (2500.0, 100.0)
+    assert out['plan_deviation'] == pytest.approx(lib.plan_deviation, rel=1e-6)
+    assert out['fixed_point_residual'] < 1e-9
+
+
+def test_stability_soft_gains_print_an_unstable_orbit():
+    """``stability --kp 100 --kd 20`` (text): the README's unstable orbit, |lambda| ~ 3.6."""
+    proc = _run('stability', '--kp', '100', '--kd', '20')
+    assert proc.returncode == 0, proc.stderr
+    assert 'orbit UNSTABLE' in proc.stdout and 'kp=100, kd=20' in proc.stdout
+    radius = float(proc.stdout.split('spectral radius')[1].split()[0])
+    assert 3.0 < radius < 4.5
+
+
+def test_stability_infeasible_exits_2():
+    """An infeasible gait exits with status 2 and the parameter on stderr, before any walk."""
+    proc = _run('stability', '--set', 'hip_height=0.7')
+    assert proc.returncode == 2
+    assert 'hip_height' in proc.stderr and not proc.stdout

@@ -12,9 +12,9 @@ LOW = ControllerGains(kp=100.0, kd=20.0)     # too soft: the orbit is unstable
 
 
 @pytest.fixture(scope='module')
-def gait():
-    """Return the walk of the paper's robot (closed-loop stability is per robot)."""
-    return synthesize(default_parameters()).gait
+def gait(robot):
+    """Return the default walk of each robot preset (closed-loop stability is per robot)."""
+    return synthesize(default_parameters(), robot).gait
 
 
 @pytest.fixture(scope='module')
@@ -29,11 +29,15 @@ def soft(gait):
     return ReturnMap(gait, LOW), analyse(gait, LOW)
 
 
-def test_default_gains_give_a_stable_orbit_near_the_plan(default_result):
-    """With the default gains |lambda| < 1 and the fixed point is the plan to 1e-3."""
+#: |x* - plan| bound per preset (measured: paper 2.1e-4, RABBIT 8.4e-3; rad or rad/s).
+PLAN_DEVIATION = {'paper_five_link': 1e-3, 'rabbit': 2e-2}
+
+
+def test_default_gains_give_a_stable_orbit_near_the_plan(default_result, gait):
+    """With the default gains |lambda| < 1e-3 and the fixed point is near the plan."""
     r = default_result
     assert r.stable and r.spectral_radius < 1e-3
-    assert r.residual < 1e-9 and r.plan_deviation < 1e-3
+    assert r.residual < 1e-9 and r.plan_deviation < PLAN_DEVIATION[gait.robot.name]
 
 
 def test_fixed_point_is_a_fixed_point(soft):
@@ -50,8 +54,11 @@ def test_jacobian_predicts_the_linear_response(soft):
     assert np.linalg.norm(response - r.jacobian @ d) <= 1e-2 * np.linalg.norm(r.jacobian @ d)
 
 
-def test_soft_gains_are_unstable_and_deviations_grow_by_the_spectral_radius(soft):
+def test_soft_gains_are_unstable_and_deviations_grow_by_the_spectral_radius(soft, gait):
     """With soft gains rho > 1 and repeated steps amplify a deviation by about rho."""
+    if gait.robot.name == 'rabbit':
+        pytest.skip('the RABBIT orbit stays stable with soft gains (rho 0.08 at kp=100, '
+                    'kd=20; 0.45 at kp=30, kd=3): no unstable orbit to test')
     p, r = soft
     assert not r.stable
     x = r.fixed_point + 1e-6 * np.real(np.linalg.eig(r.jacobian)[1][:, 0])
