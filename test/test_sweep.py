@@ -80,17 +80,23 @@ def test_process_pool_matches_serial(serial: SweepResult, params, robot) -> None
                  chunks=7).same_values(serial)
 
 
+#: Bounded waits [s] of the Dask tests: hang guards, generous for a loaded host (they
+#: judge nothing; the tests wait on events: workers registered, futures done, exit).
+DASK_WAIT = 600.0
+
+
 @pytest.fixture(scope='module')
 def dask_client():
     """A client of a local Dask cluster (2 worker processes), shut down afterwards."""
     distributed = pytest.importorskip('distributed')
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
-        with distributed.Client(cluster) as client:
+                                  dashboard_address=None, timeout=DASK_WAIT) as cluster:
+        with distributed.Client(cluster, timeout=DASK_WAIT) as client:
+            client.wait_for_workers(2, timeout=DASK_WAIT)      # the event, not a time
             yield client
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(3 * DASK_WAIT)
 def test_dask_cluster_matches_serial(serial: SweepResult, params, robot, dask_client) -> None:
     """A local two-process Dask cluster through Client.get_executor(): the same map."""
     executor = dask_client.get_executor()
@@ -207,7 +213,7 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ)      # run from elsewhere: biped_gait from this checkout
     env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(REPO), env.get('PYTHONPATH')]))
     return subprocess.run([sys.executable, '-m', 'biped_gait', 'sweep', *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=120, env=env)
+                          capture_output=True, text=True, timeout=DASK_WAIT, env=env)
 
 
 def test_cli_sweep(tmp_path) -> None:
@@ -231,7 +237,7 @@ def test_cli_sweep_workers_and_set(tmp_path) -> None:
     assert '2 processes' in proc.stdout and (tmp_path / 'sweep.csv').is_file()
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(3 * DASK_WAIT)
 def test_cli_sweep_scheduler(tmp_path, dask_client) -> None:
     """--scheduler ADDRESS runs the sweep on that Dask cluster."""
     address = dask_client.scheduler.address
