@@ -1,7 +1,8 @@
 """The hybrid simulator and its controller: integrator accuracy, events, and walking the plan.
 
-Bounds asserted here (measured values in brackets, paper gait, 500 Hz control and
-stream, RK4 at 2 kHz):
+Bounds asserted here for both robot presets (measured values in brackets, paper gait;
+RABBIT's tracking and DS margin bounds are in TRACKING and DS_MARGIN; 500 Hz control
+and stream, RK4 at 2 kHz):
 
 * passive 5-link chain hanging from the pinned tip, 1 s: |E - E0| / |E0| < 1e-7
   [3.4e-9]; passive collapse from mid-swing until the fall: < 1e-10 [2e-13];
@@ -26,12 +27,19 @@ from biped_gait.synthesis import synthesize
 
 RATE = 500.0           # control and stream rate [Hz], the node's default
 STEPS = 20
+#: Max hip/knee tracking error [rad] per preset (measured: paper 1.6e-4, RABBIT 1.6e-3,
+#: at the touchdowns: RABBIT's heavier legs load the PD loop more).
+TRACKING = {'paper_five_link': 1e-3, 'rabbit': 3e-3}
+#: Min DS centre-of-pressure margin [m] per preset (measured: paper 0.158; RABBIT 0.106
+#: up to the planned end of DS and 0.047 at the liftoff tick 2 ms after it, when the
+#: setpoint is already single support while both tips are still down).
+DS_MARGIN = {'paper_five_link': 0.1, 'rabbit': 0.04}
 
 
 @pytest.fixture(scope='module')
-def gait():
-    """The paper's gait with the documented defaults."""
-    return synthesize(default_parameters()).gait
+def gait(robot):
+    """The default gait of each robot preset."""
+    return synthesize(default_parameters(), robot).gait
 
 
 @pytest.fixture(scope='module')
@@ -162,7 +170,7 @@ def test_zero_gains_and_no_feedforward_fall(gait, track):
     assert sim.time == pytest.approx(frozen.time + 0.1)
 
 
-def test_walks_the_paper_gait_twenty_steps(gait, track):
+def test_walks_the_default_gait_twenty_steps(gait, track):
     """Default gains on the planned stream: 20 steps, timing, ZMP, friction, tracking."""
     sim = HybridSimulator(gait.robot)
     sim.reset_from_setpoint(track(0.0))
@@ -181,8 +189,8 @@ def test_walks_the_paper_gait_twenty_steps(gait, track):
     np.testing.assert_allclose([e.values['x'] for e in touchdowns],
                                (np.arange(STEPS) + 1) * gait.step_advance, atol=2e-3)
     assert kinds.count(EventKind.LIFTOFF) == STEPS + 1 - (kinds[-1] == EventKind.TOUCHDOWN)
-    assert np.max(errors[:, 1]) < 1e-3
-    assert np.min(margins) > 0.1
+    assert np.max(errors[:, 1]) < TRACKING[gait.robot.name]
+    assert np.min(margins) > DS_MARGIN[gait.robot.name]
     assert np.max(ratios) < gait.parameters.friction_coefficient
     front = max(sim.snapshot().left_tip[0], sim.snapshot().right_tip[0])
     assert front == pytest.approx(STEPS * gait.step_advance, abs=1e-3)
@@ -199,7 +207,7 @@ def test_perturbed_start_is_pulled_back(gait, track):
     assert not sim.fallen
     assert sum(e.kind == EventKind.TOUCHDOWN for e in events) == 4
     assert np.max(errors[:10, 1]) > 1e-2                  # it was perturbed
-    assert np.max(errors[errors[:, 0] > 2.0, 1]) < 1e-3   # and pulled back
+    assert np.max(errors[errors[:, 0] > 2.0, 1]) < TRACKING[gait.robot.name]   # pulled back
 
 
 def test_low_friction_reports_slip(gait, track):
