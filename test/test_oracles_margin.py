@@ -104,20 +104,20 @@ def brute_force_best(p: GaitParameters, robot, chosen):
 
 
 MISSED = pytest.mark.xfail(
-    strict=True, reason='optimise_hip_velocities (biped_gait/hip_velocity.py) stops at a '
-    '~8e-3 m/s grid (LEVELS = 4 zooms); across the margin ridge that costs 0.6-7 mm of '
-    'margin (LEVELS = 10 finds the grid best)')
+    strict=True, reason='optimise_hip_velocities (biped_gait/hip_velocity.py) with one '
+    'velocity given refines only by the zoomed grid (LEVELS = 4, ~8e-3 m/s); across the '
+    'margin ridge that costs 1.1 mm for the paper robot')
 
 CASES = [
-    pytest.param('paper', {}, marks=MISSED, id='paper-default'),
-    pytest.param('paper', {'double_support_duration': 0.2, 'hip_height': 0.54}, marks=MISSED,
+    pytest.param('paper', {}, id='paper-default'),
+    pytest.param('paper', {'double_support_duration': 0.2, 'hip_height': 0.54},
                  id='paper-long-ds-low-hip'),
     pytest.param('paper', {'swing_clearance_x': 0.05, 'single_support_duration': 0.5},
-                 marks=MISSED, id='paper-s_m-short-ss'),
+                 id='paper-s_m-short-ss'),
     pytest.param('paper', {'hip_velocity_start': 0.5}, marks=MISSED, id='paper-v_h1-given'),
-    pytest.param('rabbit', {}, marks=MISSED, id='rabbit-default'),
+    pytest.param('rabbit', {}, id='rabbit-default'),
     pytest.param('rabbit', {'step_length': 0.6, 'hip_offset_single': 0.1,
-                            'hip_offset_double': 0.12}, marks=MISSED, id='rabbit-short-step'),
+                            'hip_offset_double': 0.12}, id='rabbit-short-step'),
     pytest.param('rabbit', {'hip_velocity_start': 0.5}, id='rabbit-v_h1-given'),
 ]
 
