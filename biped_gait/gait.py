@@ -9,14 +9,16 @@ Positions [m], angles [rad], times [s], forces [N], torques [N m].
 """
 
 from dataclasses import dataclass
-from typing import Dict
+from typing import Dict, Optional
 
 import numpy as np
 
 from biped_gait import inverse_dynamics
 from biped_gait.dynamics import Dynamics
+from biped_gait.fast import model_vector, synthesis_kernels
 from biped_gait.hip import HipTrajectory
-from biped_gait.joints import joint_positions, Phase, SELECTION, SupportLeg
+from biped_gait.joints import (actuation_matrix, joint_positions, joint_torques_single_support,
+                               Phase, SELECTION, SupportLeg)
 from biped_gait.kinematics import com_kinematics, leg_ik, leg_rates
 from biped_gait.parameters import GaitParameters
 from biped_gait.robot import RobotModel
@@ -107,13 +109,24 @@ class GaitSamples:
         return len(self.time)
 
 
-def evaluate_step(gait: 'Gait', t: np.ndarray) -> Dict[str, np.ndarray]:
+def evaluate_step(gait: 'Gait', t: np.ndarray,
+                  fast: Optional[bool] = None) -> Dict[str, np.ndarray]:
     """Kinematics and dynamics of one step (left leg in stance) at step times t.
 
     Returns a dict of arrays in the step frame: 'motion' (StepMotion), 'tau'
     (N, 6) joint torques for left stance, 'rear_force'/'front_force' (N, 2) on
-    the stance/swing tips, 'zmp' (N,), 'com' (N, 2).
+    the stance/swing tips, 'zmp' (N,), 'com' (N, 2). ``fast``: one compiled pass
+    over the samples (:mod:`biped_gait.synthesis_kernels`; None: when available)
+    instead of the numpy code below, its reference.
+
+    Raises:
+        InfeasibleGaitError: a posture out of the leg reach (eq 24).
     """
+    kern = synthesis_kernels(fast)
+    if kern is not None:
+        result = _evaluate_step_fast(kern, gait, t)
+        if result is not None:
+            return result                       # else the reference raises the reach error
     motion = step_motion(gait.swing, gait.hip, gait.parameters.step_length, gait.robot, t)
     single = motion.phase == Phase.SINGLE_SUPPORT
     dyn = gait.dynamics
@@ -130,6 +143,45 @@ def evaluate_step(gait: 'Gait', t: np.ndarray) -> Dict[str, np.ndarray]:
     com = np.einsum('i,nik->nk', gait.robot.mass, pos) / gait.robot.total_mass
     return {'motion': motion, 'tau': tau, 'rear_force': rear, 'front_force': front,
             'zmp': zmp_from_links(pos, acc, motion.ddtheta, gait.robot), 'com': com}
+
+
+_ROBOT_CONSTANTS: Dict[int, tuple] = {}
+
+
+def _robot_constants(robot: RobotModel) -> tuple:
+    """Packed model, CoM coefficients and torque maps of a robot (cached by identity)."""
+    entry = _ROBOT_CONSTANTS.get(id(robot))
+    if entry is None or entry[0] is not robot:
+        if len(_ROBOT_CONSTANTS) > 64:
+            _ROBOT_CONSTANTS.clear()
+        entry = (robot, model_vector(robot), robot.com_coefficients(),
+                 joint_torques_single_support(np.eye(5), SupportLeg.LEFT).T.copy(),
+                 actuation_matrix(SupportLeg.LEFT, double_support=True))
+        _ROBOT_CONSTANTS[id(robot)] = entry
+    return entry[1:]
+
+
+def _evaluate_step_fast(kern, gait: 'Gait', t: np.ndarray) -> Optional[Dict[str, np.ndarray]]:
+    """:func:`evaluate_step` by the compiled kernel; None if a posture is out of reach."""
+    t = np.ascontiguousarray(np.atleast_1d(np.asarray(t, dtype=float)))
+    n = len(t)
+    robot, p = gait.robot, gait.parameters
+    model, kcom, ss_inverse, b_double = _robot_constants(robot)
+    phase = np.empty(n, dtype=np.int8)
+    theta, dtheta, ddtheta = np.empty((n, 5)), np.empty((n, 5)), np.empty((n, 5))
+    hip, tip, rear, front, com = (np.empty((n, 2)) for _ in range(5))
+    tau = np.empty((n, 6))
+    zmp = np.empty(n)
+    bad, _ = kern.step(t, float(gait.swing.duration), gait.swing.a, gait.swing.b, gait.hip.c,
+                       gait.hip.d, float(gait.hip.height), p.step_length / 2, robot.shank,
+                       robot.thigh, kcom, robot.mass, robot.inertia, robot.gravity, model,
+                       ss_inverse, b_double, phase, theta, dtheta, ddtheta, hip, tip, tau,
+                       rear, front, zmp, com)
+    if bad >= 0:
+        return None
+    motion = StepMotion(t, phase, theta, dtheta, ddtheta, hip, tip)
+    return {'motion': motion, 'tau': tau, 'rear_force': rear, 'front_force': front,
+            'zmp': zmp, 'com': com}
 
 
 _MIRROR = np.array([3, 4, 5, 0, 1, 2])

@@ -4,17 +4,22 @@ Section 2.3 (5) of the paper grids V_h1, V_h2 and keeps the pair whose double
 support ZMP stays farthest from the ends of the support segment [0, S_L/2]. The
 margin depends on V_h1, V_h2 only through x_hd(t) (in double support the tips
 are fixed, the torso upright and y_h = H_h, so the posture is a function of x_hd).
-Here the search is a deterministic zoomed grid: a coarse grid over the allowed
+Here the search is deterministic: a zoomed grid (a coarse grid over the allowed
 range, then repeated finer grids around the best pair, every candidate evaluated
-in one vectorised batch; pairs whose hip leaves the leg reach in single or double
+in one vectorised batch), then, with both velocities free, Nelder-Mead
+refinements of the margin (a max-min of smooth functions: its optimum sits on
+narrow ridges a grid misses) from the zoom's best pair and from the best local
+maxima of the coarse grid; the best pair met wins, so the result is never worse
+than the zoom's. Pairs whose hip leaves the leg reach in single or double
 support are discarded.
 """
 
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 
 from biped_gait.exceptions import InfeasibleGaitError
+from biped_gait.fast import synthesis_kernels
 from biped_gait.hip import hermite_cubic
 from biped_gait.kinematics import com_kinematics, leg_ik, leg_rates
 from biped_gait.parameters import GaitParameters, PARAMETER_SPECS
@@ -27,6 +32,9 @@ from biped_gait.zmp import segment_margin
 SEARCH_SAMPLES = 13
 #: Coarse grid size per velocity, zoom grid size, and number of zoom levels.
 COARSE, FINE, LEVELS = 13, 7, 4
+#: Nelder-Mead refinements: coarse local maxima used as starts (besides the zoom's
+#: best), iterations per start, initial simplex edge in coarse grid steps.
+STARTS, ITERATIONS, SIMPLEX = 8, 80, 0.5
 #: Points of the ZMP table over the hip positions met in double support.
 TABLE_POINTS = 257
 _SS_SAMPLES = 25
@@ -48,9 +56,21 @@ class DoubleSupportZmp:
     """
 
     def __init__(self, params: GaitParameters, robot: RobotModel, x_lo: float,
-                 x_hi: float, points: int = TABLE_POINTS) -> None:
-        """Tabulate N0..N2, D0..D2 on ``points`` hip positions in [x_lo, x_hi] [m]."""
+                 x_hi: float, points: int = TABLE_POINTS, fast: Optional[bool] = None) -> None:
+        """Tabulate N0..N2, D0..D2 on ``points`` hip positions in [x_lo, x_hi] [m].
+
+        ``fast``: compute the table in the compiled kernel (None: when available).
+        """
         self.x = np.linspace(x_lo, x_hi, points)
+        kern = synthesis_kernels(fast)
+        if kern is not None:
+            tables = np.empty((6, points))
+            kern.zmp_table(self.x, float(params.hip_height), params.step_length / 2,
+                           robot.shank, robot.thigh, robot.com_coefficients(), robot.mass,
+                           robot.inertia, robot.gravity, tables)
+            self._tables = tables
+            self.n0, self.n1, self.n2, self.d0, self.d1, self.d2 = tables
+            return
         n = len(self.x)
         hip = np.stack([self.x, np.full(n, params.hip_height)], -1)
         front = np.array([params.step_length / 2, 0.0])
@@ -94,18 +114,24 @@ class MarginSearch:
     """Vectorised evaluation of the double-support margin of (V_h1, V_h2) pairs."""
 
     def __init__(self, params: GaitParameters, robot: RobotModel,
-                 swing: SwingTrajectory) -> None:
-        """Precompute what does not depend on V_h1, V_h2."""
+                 swing: SwingTrajectory, fast: Optional[bool] = None) -> None:
+        """Precompute what does not depend on V_h1, V_h2 (``fast``: the compiled kernel)."""
         self.p, self.robot = params, robot
+        self._kern = synthesis_kernels(fast)
+        self._fast = fast
         self.t_ds = np.linspace(0.0, params.double_support_duration, SEARCH_SAMPLES)
         self.t_ss = np.linspace(0.0, params.single_support_duration, _SS_SAMPLES)
-        self.powers_ds = [_powers(self.t_ds, k) for k in range(3)]
-        self.powers_ss = _powers(self.t_ss, 0)
+        if self._kern is None:              # the numpy path's polynomial bases
+            self.powers_ds = [_powers(self.t_ds, k) for k in range(3)]
+            self.powers_ss = _powers(self.t_ss, 0)
         self.tip_ss = swing.position(self.t_ss)
         self.table = None
 
     def margins(self, v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
         """Margin [m] of each pair (C,), -inf where a posture leaves the leg reach."""
+        if self._kern is not None:
+            return self._margins_fast(np.ascontiguousarray(v1, dtype=float),
+                                      np.ascontiguousarray(v2, dtype=float))
         p, robot = self.p, self.robot
         d = hermite_cubic(p.hip_offset_double, v2, p.step_length / 2 - p.hip_offset_single,
                           v1, p.double_support_duration)
@@ -134,10 +160,45 @@ class MarginSearch:
         margin = np.min(segment_margin(zmp, 0.0, front), -1)
         return np.where(inside & np.isfinite(margin), margin, -np.inf)
 
+    def kernel_arguments(self) -> tuple:
+        """The problem arguments of the compiled margin kernels (after a first call)."""
+        p, robot = self.p, self.robot
+        xs = self.table.x
+        return (p.hip_offset_single, p.hip_offset_double, p.step_length / 2,
+                p.single_support_duration, p.double_support_duration, p.hip_height,
+                robot.leg_reach ** 2, robot.leg_min_reach ** 2, self.t_ds, self.t_ss,
+                self.tip_ss, float(xs[0]), float(xs[1] - xs[0]), float(xs[-1]),
+                self.table._tables)
+
+    def _margins_fast(self, v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
+        """:meth:`margins` by the compiled kernel (same table, same rules)."""
+        p, robot = self.p, self.robot
+        out = np.empty(len(v1))
+        x_range = np.empty(3)
+        args = (p.hip_offset_single, p.hip_offset_double, p.step_length / 2,
+                p.single_support_duration, p.double_support_duration, p.hip_height,
+                robot.leg_reach ** 2, robot.leg_min_reach ** 2, self.t_ds, self.t_ss,
+                self.tip_ss)
+        if self.table is None:
+            self._kern.margins(v1, v2, *args, 0.0, 1.0, 0.0, np.empty((6, 0)), out, x_range)
+            if not x_range[0]:
+                return out
+            lo, hi = float(x_range[1]), float(x_range[2])
+            pad = 0.02 + 0.5 * (hi - lo)
+            self.table = DoubleSupportZmp(p, robot, lo - pad, hi + pad, fast=self._fast)
+        xs = self.table.x
+        self._kern.margins(v1, v2, *args, float(xs[0]), float(xs[1] - xs[0]), float(xs[-1]),
+                           self.table._tables, out, x_range)
+        return out
+
 
 def optimise_hip_velocities(params: GaitParameters, robot: RobotModel,
-                            swing: SwingTrajectory) -> Tuple[float, float, float]:
+                            swing: SwingTrajectory,
+                            fast: Optional[bool] = None) -> Tuple[float, float, float]:
     """V_h1, V_h2 [m/s] (given ones kept) and the search's DS margin [m].
+
+    ``fast``: evaluate margins and refine in the compiled kernels (None: when
+    numba is available; False: the numpy reference).
 
     Raises:
         InfeasibleGaitError: no pair in the allowed range keeps every posture reachable.
@@ -148,8 +209,9 @@ def optimise_hip_velocities(params: GaitParameters, robot: RobotModel,
     lo = np.array([s.minimum if f is None else f for s, f in zip(specs, fixed)])
     hi = np.array([u if f is None else f for u, f in zip(upper, fixed)])
     best, best_margin = None, -np.inf
-    search = MarginSearch(params, robot, swing)
+    search = MarginSearch(params, robot, swing, fast=fast)
     size = COARSE
+    coarse = None
     for _ in range(LEVELS):
         axes = [np.linspace(lo[i], hi[i], size if hi[i] > lo[i] else 1) for i in range(2)]
         g1, g2 = np.meshgrid(*axes, indexing='ij')
@@ -167,9 +229,85 @@ def optimise_hip_velocities(params: GaitParameters, robot: RobotModel,
         hi = np.array([min(bounds[i, 1], best[i] + steps[i]) if fixed[i] is None else hi[i]
                        for i in range(2)])
         size = FINE
+        if coarse is None:
+            coarse = (axes, margins.reshape(g1.shape))
+    if best is not None and np.isfinite(best_margin) and all(f is None for f in fixed):
+        box = np.array([[s.minimum, s.maximum] for s in specs])
+        best, best_margin = _refine(search, best, best_margin, coarse, box)
     if best is None or not np.isfinite(best_margin):
         raise InfeasibleGaitError(
             ['hip_velocity_start', 'hip_velocity_junction', 'hip_height', 'hip_offset_single',
              'hip_offset_double'],
             'no hip velocities keep every posture within the leg reach')
     return best[0], best[1], best_margin
+
+
+def _local_maxima(axes, grid: np.ndarray, count: int):
+    """The ``count`` best finite local maxima (8-neighbourhood) of a coarse grid."""
+    n1, n2 = grid.shape
+    pad = np.pad(grid, 1, constant_values=-np.inf)
+    neighbours = np.max([pad[1 + i:n1 + 1 + i, 1 + j:n2 + 1 + j]
+                         for i in (-1, 0, 1) for j in (-1, 0, 1) if i or j], 0)
+    found = np.argwhere((grid >= neighbours) & np.isfinite(grid))
+    order = np.argsort(-grid[found[:, 0], found[:, 1]], kind='stable')[:count]
+    return [(float(axes[0][i]), float(axes[1][j])) for i, j in found[order]]
+
+
+def _refine(search: MarginSearch, best, best_margin: float, coarse, box: np.ndarray):
+    """Best of the zoom's pair and Nelder-Mead runs from it and the coarse local maxima."""
+    axes, grid = coarse
+    steps = np.array([(a[-1] - a[0]) / max(len(a) - 1, 1) for a in axes])
+    starts = [best] + _local_maxima(axes, grid, STARTS)
+    kern = search._kern
+    for start in starts:
+        if kern is not None:
+            args = search.kernel_arguments()
+            v1, v2, m = kern.refine(np.array(start, dtype=float), SIMPLEX * steps, box[:, 0],
+                                    box[:, 1], ITERATIONS, *args)
+        else:
+            v1, v2, m = nelder_mead(search, start, SIMPLEX * steps, box, ITERATIONS)
+        if m > best_margin:
+            best, best_margin = (float(v1), float(v2)), float(m)
+    return best, best_margin
+
+
+def nelder_mead(search: MarginSearch, start, scale: np.ndarray, box: np.ndarray,
+                iterations: int) -> Tuple[float, float, float]:
+    """Nelder-Mead maximisation of the margin (numpy reference of the compiled ``refine``).
+
+    Reflection 1, expansion 2, contraction 1/2, shrink 1/2; points clamped into
+    ``box`` (2, 2) [[lo, hi] per velocity, m/s]; the simplex starts at ``start``
+    with edges ``scale`` (2,) [m/s]. Returns V_h1, V_h2 [m/s] and the margin [m].
+    """
+    lo, hi = box[:, 0], box[:, 1]
+
+    def f(point: np.ndarray) -> float:
+        with np.errstate(all='ignore'):
+            return float(search.margins(point[:1], point[1:])[0])
+
+    pts = np.clip(np.array([start, [start[0] + scale[0], start[1]],
+                            [start[0], start[1] + scale[1]]], dtype=float), lo, hi)
+    val = np.array([f(q) for q in pts])
+    for _ in range(iterations):
+        order = np.argsort(-val)
+        pts, val = pts[order], val[order]
+        centre = 0.5 * (pts[0] + pts[1])
+        trial = np.clip(2 * centre - pts[2], lo, hi)
+        fr = f(trial)
+        if fr > val[0]:
+            expanded = np.clip(3 * centre - 2 * pts[2], lo, hi)
+            fe = f(expanded)
+            pts[2], val[2] = (expanded, fe) if fe > fr else (trial, fr)
+        elif fr > val[1]:
+            pts[2], val[2] = trial, fr
+        else:
+            inner = 0.5 * (centre + pts[2])
+            fk = f(inner)
+            if fk > val[2]:
+                pts[2], val[2] = inner, fk
+            else:
+                for i in (1, 2):
+                    pts[i] = 0.5 * (pts[0] + pts[i])
+                    val[i] = f(pts[i])
+    k = int(np.argmax(val))
+    return float(pts[k, 0]), float(pts[k, 1]), float(val[k])

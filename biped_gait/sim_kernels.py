@@ -367,13 +367,15 @@ def _stance_force(model, theta, dtheta, ddtheta, front, out):
 
 # -- controller -----------------------------------------------------------------------------
 @njit(**_JIT)
-def _kkt_apply(model, theta, b_double, vec, tau, d, v):
-    """tau[hips, knees] += the minimum-norm solution of B tau + J^T mu = vec (DS rule)."""
+def kkt_solve(model, theta, b_double, vec, x):
+    """Minimum-norm hip/knee torques and front-tip force of the DS rule, into x (11,).
+
+    Solves the KKT system of ``B tau + J^T mu = vec`` (ankle torques zero, min
+    |tau| over hips and knees) of :mod:`biped_gait.inverse_dynamics`: x[:4] are the
+    torques of joints (0, 1, 3, 4), x[4:6] the front-tip force mu [N].
+    """
     n = 11
     kkt = np.zeros((n, n + 1))
-    s = v[1]
-    for j in range(5):
-        s[j] = np.sin(theta[j])
     cols = (0, 1, 3, 4)
     for i in range(4):
         kkt[i, i] = 1.0
@@ -383,7 +385,7 @@ def _kkt_apply(model, theta, b_double, vec, tau, d, v):
             kkt[6 + r, ci] = a
             kkt[ci, 6 + r] = a
         kr = model[K0 + r]
-        jx, jy = kr * np.cos(theta[r]), -kr * s[r]
+        jx, jy = kr * np.cos(theta[r]), -kr * np.sin(theta[r])
         kkt[6 + r, 4] = jx
         kkt[6 + r, 5] = jy
         kkt[4, 6 + r] = jx
@@ -405,14 +407,22 @@ def _kkt_apply(model, theta, b_double, vec, tau, d, v):
             if f != 0.0:
                 for k in range(col, n + 1):
                     kkt[r, k] -= f * kkt[col, k]
-    x = np.empty(n)
     for r in range(n - 1, -1, -1):
         t = kkt[r, n]
         for k in range(r + 1, n):
             t -= kkt[r, k] * x[k]
         x[r] = t / kkt[r, r]
-    for ci in range(4):
-        tau[cols[ci]] += x[ci]
+
+
+@njit(**_JIT)
+def _kkt_apply(model, theta, b_double, vec, tau, d, v):
+    """Add the DS rule's hip/knee torques for generalised forces vec to tau."""
+    x = np.empty(11)
+    kkt_solve(model, theta, b_double, vec, x)
+    tau[0] += x[0]
+    tau[1] += x[1]
+    tau[3] += x[2]
+    tau[4] += x[3]
 
 
 @njit(**_JIT)
