@@ -46,6 +46,7 @@ def run(quick: bool = False) -> List[Dict[str, object]]:
     repeat = 1 if quick else 3
     gait = synthesize(default_parameters()).gait
     track = SetpointTrack.from_gait(gait, duration + 0.1, rate=RATE)
+    _walk(HybridSimulator, gait, track, 0.05, 1)        # compile or load the kernels first
     engines = [('paper', HybridSimulator)]
     try:
         from biped_gait.mujoco_engine import MujocoSimulator
@@ -64,6 +65,8 @@ def run(quick: bool = False) -> List[Dict[str, object]]:
         rows.append(('mujoco engine: real-time factor', float('nan'), 'x',
                      f'mujoco not installed ({missing})'))
     else:
+        rows.append(('paper / mujoco real-time factor', rows[0][1] / rows[2][1], 'ratio',
+                     'same walk, same run; target >= 1'))
         import mujoco
         sim = engines[1][1](gait.robot)
         sim.reset_from_setpoint(track(0.3), time=0.3)

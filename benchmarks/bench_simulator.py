@@ -12,6 +12,12 @@ Times, in the same run:
   tree of comparable size; pinocchio is the reference cost of a compiled ABA called
   from Python).
 
+Ratios in the same run, as the targets are stated: the forward dynamics per
+``pinocchio.aba`` call (target <= 2), the real-time factor at 1 kHz control (target
+>= 20) and per the MuJoCo engine's on the same walk (target >= 1). The numpy
+reference engine (``fast=False``) is timed too. Kernels are compiled (or loaded)
+before any timing.
+
 ``python benchmarks/bench_simulator.py [--quick]`` prints the table.
 """
 
@@ -41,10 +47,43 @@ def _per_call(fn: Callable[[], object], calls: int, repeat: int = 5) -> float:
     return best * 1e6
 
 
-def _walk(gait, track: SetpointTrack, control_rate: float,
-          duration: float) -> Dict[str, float]:
+def _interleaved(fns: Dict[str, Callable[[], object]], calls: int,
+                 repeat: int = 7) -> Dict[str, float]:
+    """Best-of-``repeat`` time per call [us] of each function, timed in alternation.
+
+    Alternating the functions within each repetition keeps their ratios fair when the
+    machine's load changes during the run.
+    """
+    best = dict.fromkeys(fns, np.inf)
+    for fn in fns.values():
+        fn()
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - start) / calls)
+    return {name: value * 1e6 for name, value in best.items()}
+
+
+def _pinocchio_aba_function():
+    """(pinocchio.aba call on the URDF with fixed arguments, nv): the reference cost."""
+    import pinocchio as pin
+    full = pin.buildModelFromXML(urdf_path().read_text(encoding='utf-8'))
+    ankles = [full.getJointId(name) for name in ('left_ankle', 'right_ankle')]
+    model = pin.buildReducedModel(full, ankles, pin.neutral(full))
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-0.5, 0.5, model.nq)
+    v = rng.uniform(-1, 1, model.nv)
+    tau = rng.uniform(-10, 10, model.nv)
+    return (lambda: pin.aba(model, data, q, v, tau)), model.nv
+
+
+def _walk(gait, track: SetpointTrack, control_rate: float, duration: float,
+          engine=HybridSimulator, **options) -> Dict[str, float]:
     """Wall time of walking ``duration`` [s] of the plan at ``control_rate`` [Hz]."""
-    sim = HybridSimulator(gait.robot, config=SimulatorConfig(integrator_step=5e-4))
+    sim = engine(gait.robot, config=SimulatorConfig(integrator_step=5e-4), **options)
     sim.reset_from_setpoint(track(0.0))
     period = 1.0 / control_rate
     ticks = int(round(duration * control_rate))
@@ -57,16 +96,8 @@ def _walk(gait, track: SetpointTrack, control_rate: float,
 
 def _pinocchio_aba() -> Dict[str, float]:
     """Per-call time [us] of pinocchio.aba on the URDF (fixed base, ankles locked)."""
-    import pinocchio as pin
-    full = pin.buildModelFromXML(urdf_path().read_text(encoding='utf-8'))
-    ankles = [full.getJointId(name) for name in ('left_ankle', 'right_ankle')]
-    model = pin.buildReducedModel(full, ankles, pin.neutral(full))
-    data = model.createData()
-    rng = np.random.default_rng(0)
-    q = rng.uniform(-0.5, 0.5, model.nq)
-    v = rng.uniform(-1, 1, model.nv)
-    tau = rng.uniform(-10, 10, model.nv)
-    return {'us': _per_call(lambda: pin.aba(model, data, q, v, tau), 20000), 'nv': model.nv}
+    fn, nv = _pinocchio_aba_function()
+    return {'us': _per_call(fn, 20000), 'nv': nv}
 
 
 def run(quick: bool = False) -> List[Dict[str, object]]:
@@ -75,35 +106,62 @@ def run(quick: bool = False) -> List[Dict[str, object]]:
     calls = 5000 if quick else 20000
     gait = synthesize(default_parameters()).gait
     track = SetpointTrack.from_gait(gait, duration + 0.1, rate=1000.0)
+    _walk(gait, track, 1000.0, 0.05)            # compile or load the kernels first
     rows = []
+    rtf = {}
     for rate in (1000.0, 500.0):
         result = _walk(gait, track, rate, duration)
         note = f'{result["sim"]:.1f} s of walking, RK4 2 kHz' + (
             ', FELL' if result['fallen'] else '')
         rows.append((f'simulator at {rate:g} Hz control: RK4 steps/s',
                      result['steps'] / result['wall'], 'steps/s', note))
+        rtf[rate] = result['sim'] / result['wall']
         rows.append((f'simulator at {rate:g} Hz control: real-time factor',
-                     result['sim'] / result['wall'], 'x', 'simulated s per wall s'))
+                     rtf[rate], 'x', 'simulated s per wall s' + (
+                         '; target >= 20' if rate == 1000.0 else '')))
+    ref = _walk(gait, track, 1000.0, min(duration, 2.8), fast=False)
+    rows.append(('numpy reference simulator at 1000 Hz control: real-time factor',
+                 ref['sim'] / ref['wall'], 'x', 'fast=False (the test oracle)'))
+    try:
+        from biped_gait.mujoco_engine import MujocoSimulator
+        mj = _walk(gait, track, 1000.0, duration, MujocoSimulator)
+        mj_rtf = mj['sim'] / mj['wall']
+        rows.append(('mujoco engine at 1000 Hz control: real-time factor', mj_rtf, 'x',
+                     'same walk, same controller, this run' + (
+                         ', FELL' if mj['fallen'] else '')))
+        rows.append(('simulator / mujoco real-time factor at 1000 Hz control',
+                     rtf[1000.0] / mj_rtf, 'ratio', 'target >= 1'))
+    except ImportError as err:
+        rows.append(('mujoco engine at 1000 Hz control: real-time factor', float('nan'), 'x',
+                     f'mujoco not installed ({err})'))
 
     sim = HybridSimulator(gait.robot)
     s = gait.sample([0.3, 0.65])
     th, w, t5 = s.theta[0], s.dtheta[0], np.linspace(-20, 20, 5)
-    rows.append(('simulator forward dynamics, single support (A1)',
-                 _per_call(lambda: sim._accel(th, w, t5, False), calls), 'us/call',
-                 '5 absolute angles, the RK4 stage function'))
-    rows.append(('simulator forward dynamics, double support (A2)',
-                 _per_call(lambda: sim._accel(s.theta[1], s.dtheta[1], t5, True), calls),
-                 'us/call', 'with the two tip multipliers'))
     dyn = Dynamics(gait.robot)
-    rows.append(('Dynamics.forward_single (generic, broadcasting)',
-                 _per_call(lambda: dyn.forward_single(th, w, t5), calls), 'us/call', ''))
+    fns = {'A1': lambda: sim._accel(th, w, t5, False),
+           'A2': lambda: sim._accel(s.theta[1], s.dtheta[1], t5, True),
+           'generic': lambda: dyn.forward_single(th, w, t5)}
     try:
-        aba = _pinocchio_aba()
-        rows.append(('pinocchio.aba on urdf/biped.urdf', aba['us'], 'us/call',
-                     f'fixed base, ankles locked: {aba["nv"]} DOF'))
+        fns['aba'], nv = _pinocchio_aba_function()
     except ImportError as err:
+        missing = str(err)
+    times = _interleaved(fns, calls)
+    rows.append(('simulator forward dynamics, single support (A1)', times['A1'], 'us/call',
+                 '5 absolute angles, the RK4 stage function'))
+    rows.append(('simulator forward dynamics, double support (A2)', times['A2'], 'us/call',
+                 'with the two tip multipliers'))
+    rows.append(('Dynamics.forward_single (generic, broadcasting)', times['generic'], 'us/call',
+                 'the numpy reference'))
+    if 'aba' in times:
+        rows.append(('pinocchio.aba on urdf/biped.urdf', times['aba'], 'us/call',
+                     f'fixed base, ankles locked: {nv} DOF; timed alternately with the above'))
+        for key, name in (('A1', 'single support (A1)'), ('A2', 'double support (A2)')):
+            rows.append((f'simulator forward dynamics, {name} / pinocchio.aba',
+                         times[key] / times['aba'], 'ratio', 'target <= 2'))
+    else:
         rows.append(('pinocchio.aba on urdf/biped.urdf', float('nan'), 'us/call',
-                     f'pinocchio not installed ({err})'))
+                     f'pinocchio not installed ({missing})'))
     return [{'benchmark': name, 'value': float(value), 'unit': unit, 'note': note}
             for name, value, unit, note in rows]
 

@@ -46,6 +46,19 @@ def table(rows: List[Dict[str, object]]) -> str:
     return '\n'.join(lines)
 
 
+def targets(rows: List[Dict[str, object]]) -> str:
+    """Markdown table of the rows that state a target (their note says 'target')."""
+    lines = ['| suite | figure | value | unit | target |', '|---|---|---:|---|---|']
+    for r in rows:
+        note = str(r['note'])
+        if 'target' not in note or not isinstance(r['value'], float):
+            continue
+        goal = note[note.index('target'):].replace('|', '\\|')
+        lines.append(f"| {r['suite']} | {r['benchmark']} | {r['value']:.4g} | {r['unit']} "
+                     f'| {goal} |')
+    return '\n'.join(lines)
+
+
 def main(argv=None) -> int:
     """Run the suites; exit 1 if one failed (the others still run)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -68,7 +81,8 @@ def main(argv=None) -> int:
                          'value': '-', 'unit': '', 'note': f'{type(err).__name__}: {err}'})
         print(f'[bench] {name} done in {time.perf_counter() - start:.1f} s', flush=True)
     info = machine()
-    text = table(rows)
+    text = (table(rows) + '\n\nTargets (each figure with its reference measured in the same '
+            'run):\n\n' + targets(rows))
     print(text)
     if not args.no_write:
         stamp = datetime.datetime.now().strftime('%Y-%m-%d %H:%M')

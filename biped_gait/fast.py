@@ -79,3 +79,31 @@ def model_vector(robot: RobotModel) -> np.ndarray:
                           robot.length[:2]])
     out.setflags(write=False)
     return out
+
+
+def warm_up() -> float:
+    """Compile (or load from the cache) every kernel now; returns the time taken [s].
+
+    For a CI step or a service start: the first use otherwise pays the compilation
+    (tens of seconds on a cold cache) wherever it happens.
+    """
+    import time
+    start = time.perf_counter()
+    if kernels() is None or synthesis_kernels() is None:
+        return time.perf_counter() - start
+    from biped_gait.controller import SetpointTrack
+    from biped_gait.parameters import default_parameters
+    from biped_gait.simulator import HybridSimulator
+    from biped_gait.synthesis import synthesize
+    gait = synthesize(default_parameters()).gait
+    track = SetpointTrack.from_gait(gait, 0.75, rate=500.0)
+    sim = HybridSimulator(gait.robot)
+    sim.reset_from_setpoint(track(0.0))
+    for _ in range(350):
+        sim.advance(track, 2e-3)
+    return time.perf_counter() - start
+
+
+if __name__ == '__main__':
+    print(f'biped_gait kernels ready in {warm_up():.1f} s '
+          f'(compiled paths {"on" if kernels() is not None else "off"})')
