@@ -22,7 +22,8 @@ from biped_gait.robot import load_robot
 from biped_gait.simulator import ContactMode, EventKind, HybridSimulator, SimulatorConfig
 from biped_gait.synthesis import synthesize
 
-pytest.importorskip('numba')
+pytestmark = pytest.mark.skipif(kernels() is None, reason='compiled kernels unavailable (numba '
+                                'missing or BIPED_GAIT_JIT=0)')
 
 TOL = 1e-10
 

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from biped_gait import hip_velocity
+from biped_gait.fast import synthesis_kernels
 from biped_gait.gait import evaluate_step
 from biped_gait.hip_velocity import (DoubleSupportZmp, MarginSearch, nelder_mead,
                                      optimise_hip_velocities)
@@ -108,7 +109,8 @@ def test_search_beats_a_dense_grid_wherever_a_gait_exists(problem):
 
 def test_compiled_step_evaluation_matches_numpy(robot, params):
     """IK + ID + ZMP of one step at 1 kHz: the compiled pass equals evaluate_step's numpy code."""
-    pytest.importorskip('numba')
+    if synthesis_kernels() is None:
+        pytest.skip('compiled kernels unavailable (numba missing or BIPED_GAIT_JIT=0)')
     gait = synthesize(params, robot).gait
     t = np.union1d(np.linspace(0.0, gait.step_duration, 701),
                    [params.single_support_duration])
@@ -123,7 +125,8 @@ def test_compiled_step_evaluation_matches_numpy(robot, params):
 
 def test_compiled_step_evaluation_rejects_what_numpy_rejects(params):
     """An unreachable posture raises the reference's InfeasibleGaitError on the fast path too."""
-    pytest.importorskip('numba')
+    if synthesis_kernels() is None:
+        pytest.skip('compiled kernels unavailable (numba missing or BIPED_GAIT_JIT=0)')
     from biped_gait.exceptions import InfeasibleGaitError
     gait = synthesize(params).gait
     far = replace(gait, hip=replace(gait.hip, height=2.0))
@@ -136,7 +139,8 @@ def test_compiled_step_evaluation_rejects_what_numpy_rejects(params):
 
 def test_compiled_zmp_table_and_margins_match_numpy(problem):
     """The ZMP table and the margins of random candidates equal the numpy reference."""
-    pytest.importorskip('numba')
+    if synthesis_kernels() is None:
+        pytest.skip('compiled kernels unavailable (numba missing or BIPED_GAIT_JIT=0)')
     params, robot, swing, _ = problem
     with np.errstate(all='ignore'):                # the range's ends are out of reach: nan
         fast_table = DoubleSupportZmp(params, robot, 0.05, 0.35, fast=True)
@@ -155,7 +159,8 @@ def test_compiled_zmp_table_and_margins_match_numpy(problem):
 
 def test_compiled_refinement_matches_numpy_nelder_mead(problem):
     """The compiled Nelder-Mead follows the numpy one to the same pair and margin."""
-    pytest.importorskip('numba')
+    if synthesis_kernels() is None:
+        pytest.skip('compiled kernels unavailable (numba missing or BIPED_GAIT_JIT=0)')
     params, robot, swing, _ = problem
     fast = MarginSearch(params, robot, swing, fast=True)
     ref = MarginSearch(params, robot, swing, fast=False)
