@@ -58,6 +58,7 @@ _ZERO6.setflags(write=False)
 ANGLES = {leg: absolute_angles(np.eye(6), 0.0, leg).T for leg in SupportLeg}
 for _a in ANGLES.values():
     _a.setflags(write=False)
+_ANGLES = tuple(ANGLES[leg] for leg in SupportLeg)     # by int(stance), for the hot paths
 
 
 def _readonly(values, shape: Tuple[int, ...], name: str) -> np.ndarray:
@@ -148,11 +149,8 @@ class Setpoint:
                  efforts: Optional[np.ndarray], planned: bool) -> 'Setpoint':
         """As :meth:`make` for arrays that are already read-only (views of one block)."""
         self = object.__new__(cls)
-        object.__setattr__(self, 'positions', positions)
-        object.__setattr__(self, 'velocities', velocities)
-        object.__setattr__(self, 'accelerations', accelerations)
-        object.__setattr__(self, 'efforts', efforts)
-        object.__setattr__(self, 'planned', planned)
+        self.__dict__.update(positions=positions, velocities=velocities,
+                             accelerations=accelerations, efforts=efforts, planned=planned)
         return self
 
     @classmethod
@@ -193,6 +191,8 @@ class TrackingController:
             p.setflags(write=False)
             self._single[leg] = p
             self._b[leg] = actuation_matrix(leg, double_support=True)
+        self._single_by_index = tuple(self._single[leg] for leg in SupportLeg)
+        self._b_by_index = tuple(self._b[leg] for leg in SupportLeg)
         if self._kern is not None:          # compile (or load) now, not at the first call
             hold = Setpoint.hold(np.zeros(6))
             theta = np.array([0.3, 0.2, 0.0, -0.2, -0.3])
@@ -255,12 +255,13 @@ class TrackingController:
         effort = ff.efforts
         g = self.gains
         tau = np.empty(6)
+        leg = int(stance)
         self._kern.controller(
             self._model, np.asarray(theta, dtype=float), np.asarray(dtheta, dtype=float),
-            ANGLES[stance], setpoint.positions, setpoint.velocities, ff.positions,
+            _ANGLES[leg], setpoint.positions, setpoint.velocities, ff.positions,
             ff.velocities, ff.accelerations, _ZERO6 if effort is None else effort,
             effort is not None, g.kp, g.kd, g.torque_limit, bool(double_support),
-            self._single[stance], self._b[stance], tau)
+            self._single_by_index[leg], self._b_by_index[leg], tau)
         return tau
 
     def reference_torques(self, theta: np.ndarray, dtheta: np.ndarray, stance: SupportLeg,

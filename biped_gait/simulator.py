@@ -227,6 +227,11 @@ def _side(leg: SupportLeg) -> str:
     return 'left' if leg == SupportLeg.LEFT else 'right'
 
 
+#: (stance side, swing side) and ANGLES by int(stance) (no enum hashing in the hot loop).
+_SIDES = (('left', 'right'), ('right', 'left'))
+_ANGLES = tuple(ANGLES[leg] for leg in SupportLeg)
+
+
 class HybridSimulator:
     """Single support, touchdown with impact, double support, liftoff and exchange.
 
@@ -281,6 +286,9 @@ class HybridSimulator:
         self._rk4 = self._rk4_fast
         self._project = self._project_fast
         self._forces_buffer = np.zeros(4)
+        self._forces_views = (self._forces_buffer[:2], self._forces_buffer[2:])
+        self._b_fast = tuple(tuple(self._b[leg, mode] for mode in ContactMode)
+                             for leg in SupportLeg)
         self._slip_flags = np.zeros(2, dtype=np.int8)
         # One call of each kernel with the argument types of the walk.
         th = np.array([0.3, 0.2, 0.0, -0.2, -0.3])
@@ -546,8 +554,9 @@ class HybridSimulator:
         kern, step = self._kern, self.config.integrator_step
         stalled = 0
         while end - self.time > 1e-12 and not self.fallen:
+            stance = int(self.stance)
             double = self.mode == ContactMode.DOUBLE
-            tgen = self._b[self.stance, self.mode] @ self.torque
+            tgen = self._b_fast[stance][double] @ self.torque
             qs, planned = self._no_setpoints
             if double:                      # the plan rule needs the setpoint at each step
                 starts = []
@@ -567,20 +576,20 @@ class HybridSimulator:
                     qs[i] = sp.positions
                     planned[i] = sp.planned
             flags = self._slip_flags
-            flags[0] = self._slipping[_side(self.stance)]
-            flags[1] = self._slipping[_side(self.stance.other)]
+            stance_side, swing_side = _SIDES[stance]
+            flags[0] = self._slipping[stance_side]
+            flags[1] = self._slipping[swing_side]
             theta, dtheta = self.theta.copy(), self.dtheta.copy()
             status, time, taken = kern.run_steps(
                 self._model, self._config_vector, theta, dtheta, tgen, double, self.time, end,
-                qs, planned, ANGLES[self.stance], flags, self.front_x - self.stance_x,
+                qs, planned, _ANGLES[stance], flags, self.front_x - self.stance_x,
                 self._forces_buffer)
             self.theta, self.dtheta, self.time = theta, dtheta, time
             self.steps += taken
             if taken:
                 stalled = 0
-                f = self._forces_buffer
-                self._forces = (f[:2].copy(), f[2:].copy() if double else np.zeros(2))
-            if status == kern.DONE:
+                self._forces = self._forces_views     # the last checked forces
+            if status == 0:                           # kern.DONE
                 return
             h = min(step, end - self.time)  # the reference takes this step
             if end - self.time - h < 1e-9:
