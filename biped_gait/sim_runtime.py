@@ -149,6 +149,15 @@ class TickReport:
 
 
 @dataclass(frozen=True)
+class EventReport:
+    """Events outside a tick (``stamp_ns`` [ns] is the ROS time of simulator ``time``)."""
+
+    stamp_ns: int
+    time: float
+    events: List[SimEvent]
+
+
+@dataclass(frozen=True)
 class ClockRepeat:
     """The clock again, unchanged (the loop is waiting)."""
 
@@ -486,7 +495,8 @@ class SimulationLoop:
                 'the simulation stopped (run it on simulated time: use_sim_time:=true)')
         event = SimEvent(EventKind.OVERRUN, self.sim.time, text,
                          values={'lag': lag, 'max_lag': self.settings.max_lag})
-        self._send_tick(tick, [event])
+        self.send(EventReport(self.origin_ns + int(round(self.sim.time * NS)), self.sim.time,
+                              [event]))
         self._log('error', text)
 
     def _wait_for_stream_wall(self) -> Optional[float]:

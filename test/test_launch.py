@@ -64,15 +64,7 @@ def _absolute_names(path: Path) -> list:
     return out
 
 
-# Known absolute names in files owned elsewhere: strict xfail, so fixing them shows up.
-_PENDING = pytest.mark.xfail(strict=True, reason='/joint_states is absolute (and walk_driver '
-                             "defaults to '/gait_server', '/biped_sim'); remove the mark "
-                             'when they are relative')
-
-
-@pytest.mark.parametrize('module', ['gait_server', 'recorder',
-                                    pytest.param('biped_sim', marks=_PENDING),
-                                    pytest.param('walk_driver', marks=_PENDING)])
+@pytest.mark.parametrize('module', ['gait_server', 'recorder', 'biped_sim', 'walk_driver'])
 def test_node_names_are_relative(module):
     """A node's topics and services are relative, except the ROS-global ones."""
     names = set(_absolute_names(REPO / 'biped_gait' / 'ros' / f'{module}.py'))

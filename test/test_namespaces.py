@@ -106,8 +106,6 @@ def test_gait_servers_use_only_their_namespace(graph):
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.xfail(strict=True, reason='biped_sim publishes /joint_states absolute (owner: '
-                   'biped_sim.py); remove this mark when it is relative')
 def test_simulators_use_only_their_namespace(graph):
     """Every topic of a namespaced biped_sim is in its namespace or ROS-global."""
     for namespace in NAMESPACES:

@@ -44,7 +44,7 @@ Topics (frames: ROS axes, x forward, y left, z up; the paper's y is ROS z):
 =================================  ==========================================  ==========
 topic                              type                                        rate
 =================================  ==========================================  ==========
-``/joint_states``                  sensor_msgs/JointState: position, velocity,  every tick
+``joint_states``                   sensor_msgs/JointState: position, velocity,  every tick
                                    effort (applied torque) per URDF joint
 ``~/zmp``                          geometry_msgs/PointStamped: centre of        every tick
                                    pressure of the simulated tip forces and
@@ -117,14 +117,16 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from biped_gait.bag import BagWriter, encode_tf, TF_TYPE
+from biped_gait.bag import (BagWriter, DEFAULT_MAX_BAG_DURATION, DEFAULT_MAX_BAG_SIZE,
+                            encode_tf, TF_TYPE)
 from biped_gait.controller import ControllerGains
 from biped_gait.exceptions import BagError, BipedGaitError
 from biped_gait.joints import JOINT_NAMES
 from biped_gait.robot import load_robot
-from biped_gait.sim_runtime import (ClockMode, ClockRepeat, Failure, FinalStats, GainsUpdate,
-                                    LogRecord, RateReport, Ready, ResetRequest, RuntimeSettings,
-                                    SimulationLoop, StartPermit, StreamPoints, TickReport)
+from biped_gait.sim_runtime import (ClockMode, ClockRepeat, EventReport, Failure, FinalStats,
+                                    GainsUpdate, LogRecord, RateReport, Ready, ResetRequest,
+                                    RuntimeSettings, SimulationLoop, StartPermit, StreamPoints,
+                                    TickReport)
 from biped_gait.simulator import EventKind, SimEvent, SimState, SimulatorConfig
 from biped_gait.urdf import HIP_HALF_WIDTH
 
@@ -150,8 +152,12 @@ _STREAM = QoSProfile(depth=200, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
 
+# Per-tick topics keep 2 s of history at 500 Hz: a subscriber stalled for less than
+# that (a loaded host) still gets every tick, reliably.
+_STATE = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 #: QoS recorded for the node's own topics (what their publishers offer).
-_OFFERED = [{'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
+_OFFERED = [{'history': 'keep_last', 'depth': 1000, 'reliability': 'reliable',
              'durability': 'volatile'}]
 _OFFERED_EVENTS = [{'history': 'keep_last', 'depth': 100, 'reliability': 'reliable',
                     'durability': 'volatile'}]
@@ -171,8 +177,11 @@ PARAMETERS: Dict[str, Tuple[Any, str, bool]] = {
     'real_time_factor': (1.0, 'simulated time per wall time with use_sim_time (1 = real '
                               'time, 0 = as fast as possible); a slower host makes '
                               'simulated time run slower, it never jumps', False),
-    'stream_timeout': (1.0, 'no setpoint for this long [s] of wall time while the '
-                            'simulation waits for one = stream lost: hold', False),
+    'stream_timeout': (0.2, 'use_sim_time false: no setpoint for this long [s] = stream '
+                            'lost: hold', False),
+    'lockstep_timeout': (10.0, 'use_sim_time true: waiting this long [s] of wall time for '
+                               'the next setpoint = stream lost: hold (simulated time goes '
+                               'on)', False),
     'stream_delay': (0.02, 'use_sim_time false: the simulation runs this long [s] behind '
                            'the setpoint times of the stream: a margin for late messages',
                      False),
@@ -197,9 +206,13 @@ PARAMETERS: Dict[str, Tuple[Any, str, bool]] = {
                         '[Hz]; 0 = every control tick (/joint_states: every tick)', False),
     'frame_id': ('odom', 'world frame of ~/zmp, ~/base_pose and /tf', False),
     'record': (True, 'record the whole graph into bag_dir', False),
+    'max_bag_duration': (float(DEFAULT_MAX_BAG_DURATION), 'split the bag into a new file '
+                         'after this long [s] of recording (0 = never)', False),
+    'max_bag_size': (DEFAULT_MAX_BAG_SIZE, 'split the bag into a new file at this size '
+                     '[bytes] (0 = never)', False),
     'bag_dir': ('bags/biped_sim', 'bag directory (a new sibling if it exists)', False),
-    'report_topic': ('/gait_server/report', 'gait report (transient local) to store as '
-                                            'bag metadata', False),
+    'report_topic': ('gait_server/report', 'gait report (transient local) to store as '
+                                           'bag metadata', False),
     'robot': ('paper', "robot model: 'paper', a name in config/robots/ or a YAML path",
               False),
     'engine': ('paper', "dynamics engine: 'paper' (the Appendix model, A1-A3) or 'mujoco' "
@@ -210,10 +223,12 @@ PARAMETERS: Dict[str, Tuple[Any, str, bool]] = {
 ENGINES = ('paper', 'mujoco')
 
 _POSITIVE = ('integrator_step', 'control_rate', 'stream_timeout', 'hold_time_constant', 'max_lag',
+             'lockstep_timeout',
              'resume_blend', 'friction_coefficient', 'fall_torso_tilt', 'scrape_clearance',
              'torque_limit')
 _NON_NEGATIVE = ('kp', 'kd', 'fall_hip_height', 'contact_tolerance', 'tf_rate', 'aux_rate',
-                 'start_delay', 'stream_delay', 'real_time_factor', 'tick_sleep')
+                 'start_delay', 'stream_delay', 'real_time_factor', 'tick_sleep',
+                 'max_bag_duration')
 
 
 class MessageTemplate:
@@ -463,7 +478,8 @@ def runtime_settings(p: Dict[str, Any], use_sim_time: bool) -> RuntimeSettings:
     return RuntimeSettings(
         clock_mode=ClockMode.SIM if use_sim_time else ClockMode.WALL,
         real_time_factor=float(p['real_time_factor']), control_rate=rate,
-        integrator_step=float(p['integrator_step']), stream_timeout=float(p['stream_timeout']),
+        integrator_step=float(p['integrator_step']),
+        stream_timeout=float(p['lockstep_timeout'] if use_sim_time else p['stream_timeout']),
         stream_delay=float(p['stream_delay']), max_lag=float(p['max_lag']),
         start_delay=float(p['start_delay']), hold_time_constant=float(p['hold_time_constant']),
         resume_blend=float(p['resume_blend']),
@@ -525,14 +541,14 @@ class BipedSim(Node):
         self._rtf: Optional[float] = None
 
         self._pubs = {
-            '/joint_states': self.create_publisher(JointState, '/joint_states', 10),
-            'tracking': self.create_publisher(JointState, '~/tracking', 10),
-            'zmp': self.create_publisher(PointStamped, '~/zmp', 10),
+            'joint_states': self.create_publisher(JointState, 'joint_states', _STATE),
+            'tracking': self.create_publisher(JointState, '~/tracking', _STATE),
+            'zmp': self.create_publisher(PointStamped, '~/zmp', _STATE),
             'ground_reaction/left': self.create_publisher(
-                WrenchStamped, '~/ground_reaction/left', 10),
+                WrenchStamped, '~/ground_reaction/left', _STATE),
             'ground_reaction/right': self.create_publisher(
-                WrenchStamped, '~/ground_reaction/right', 10),
-            'base_pose': self.create_publisher(PoseStamped, '~/base_pose', 10),
+                WrenchStamped, '~/ground_reaction/right', _STATE),
+            'base_pose': self.create_publisher(PoseStamped, '~/base_pose', _STATE),
             'events': self.create_publisher(DiagnosticArray, '~/events', 100),
         }
         self._pub_clock = (self.create_publisher(Clock, '/clock', _CLOCK)
@@ -608,6 +624,9 @@ class BipedSim(Node):
                 return SetParametersResult(
                     successful=False,
                     reason=f'{param.name}: {value!r} is not a {type(default).__name__}')
+            elif isinstance(default, int) and not isinstance(default, bool) and value < 0:
+                return SetParametersResult(successful=False,
+                                           reason=f'{param.name}: {value} must be >= 0')
             elif param.name == 'engine' and value not in ENGINES:
                 return SetParametersResult(
                     successful=False,
@@ -630,13 +649,19 @@ class BipedSim(Node):
     def _start_recording(self, bag_dir: str) -> None:
         """Create the bag and the embedded graph recorder (raises BagError)."""
         from biped_gait.ros.recorder import GraphRecorder
-        self._writer = BagWriter(bag_dir)
+        self._writer = BagWriter(
+            bag_dir, max_bag_duration=float(self._p['max_bag_duration']),
+            max_bag_size=int(self._p['max_bag_size']),
+            on_split=lambda closed, opened: self.get_logger().info(
+                f'bag split: {closed.name} complete, recording into {opened.name}'))
         self._writer.start()
         # Own topics are written directly (write_direct): the bag gets exactly what was
         # published, without a DDS round trip into this process's executor.
         own = ['/tf', '/clock'] + [pub.topic_name for pub in self._pubs.values()]
+        # Log times on simulated time: the newest tick's (the node's own /clock).
+        clock = (lambda: self._now_ns) if self._sim_time else None
         self._recorder = GraphRecorder(self, self._writer, exclude=own,
-                                       stats_topic='~/recorder_stats')
+                                       stats_topic='~/recorder_stats', clock=clock)
 
     def _on_description(self, msg: String) -> None:
         self._attach('biped.urdf', msg.data.encode('utf-8'), 'application/xml')
@@ -729,6 +754,8 @@ class BipedSim(Node):
             try:
                 if isinstance(message, TickReport):
                     self._publish(message)
+                elif isinstance(message, EventReport):
+                    self._publish_events(message)
                 elif isinstance(message, ClockRepeat):
                     self._publish_clock(message.stamp_ns)
                 elif isinstance(message, RateReport):
@@ -757,7 +784,7 @@ class BipedSim(Node):
         zmp.header.frame_id = self._frame
         pose = PoseStamped()
         pose.header.frame_id = self._frame
-        out = {'/joint_states': js, 'tracking': tracking, 'zmp': MessageTemplate(zmp, 3),
+        out = {'joint_states': js, 'tracking': tracking, 'zmp': MessageTemplate(zmp, 3),
                'base_pose': MessageTemplate(pose, 7)}
         for side in ('left', 'right'):
             wrench = WrenchStamped()
@@ -810,20 +837,9 @@ class BipedSim(Node):
     def _publish(self, tick: TickReport) -> None:
         """Publish one tick (its state, then ``/clock``: a clock follower sees the state)."""
         stamp, t, state, events = tick.stamp_ns, tick.time, tick.state, tick.events
-        self._emit('/joint_states', stamp, tick.joints)
+        self._emit('joint_states', stamp, tick.joints)
         if events:
-            msg = self._events_message(events, stamp, t)
-            self._pubs['events'].publish(msg)
-            if self._recorder is not None:
-                try:
-                    self._recorder.write_direct(self._pubs['events'].topic_name,
-                                                'diagnostic_msgs/msg/DiagnosticArray',
-                                                serialize_message(msg), self._log_time(stamp),
-                                                _OFFERED_EVENTS)
-                except BagError:
-                    pass
-            for event in events:
-                self._log_event(event)
+            self._publish_events(EventReport(stamp, t, events))
         if state is not None:
             first = self._first_tick is None
             self._first_tick = tick.tick if first else self._first_tick
@@ -835,6 +851,21 @@ class BipedSim(Node):
             self._publish_clock(stamp)
         else:
             self._now_ns = stamp
+
+    def _publish_events(self, report: EventReport) -> None:
+        """~/events (into the bag too) and one log line per event."""
+        msg = self._events_message(report.events, report.stamp_ns, report.time)
+        self._pubs['events'].publish(msg)
+        if self._recorder is not None:
+            try:
+                self._recorder.write_direct(self._pubs['events'].topic_name,
+                                            'diagnostic_msgs/msg/DiagnosticArray',
+                                            serialize_message(msg),
+                                            self._log_time(report.stamp_ns), _OFFERED_EVENTS)
+            except BagError:
+                pass                                 # finished: shutting down
+        for event in report.events:
+            self._log_event(event)
 
     def _publish_aux(self, state: SimState, setpoint: Tuple[np.ndarray, np.ndarray],
                      stamp: int) -> None:

@@ -29,10 +29,21 @@ setpoint plus ``horizon`` look-ahead points), ``~/zmp`` and ``~/com``
 (PointStamped, every tick), ``~/report`` (transient local), ``/robot_description``
 (transient local), ``~/markers`` (~30 Hz), ``~/stream_stats`` (1 Hz).
 
-Timing: a dedicated thread (SCHED_FIFO when permitted) paces the stream to absolute
-``perf_counter`` deadlines (sleep, then spin the last :data:`SPIN_SECONDS`); services
-and parameters run on ``rclpy.experimental.EventsExecutor``. ``create_timer`` on a
-SingleThreadedExecutor skips ~4 % of ticks at 1 kHz (``../shared/rclpy-timing-facts.md``).
+Time: with ``use_sim_time`` true the stream follows ``/clock`` (the simulator owns
+time, :mod:`biped_gait.sim_runtime`): tick 0 is the first clock received once
+``joint_trajectory`` has a subscriber (so the simulator gets tick 0), tick ``k``
+is stamped ``t0 + k / control_rate`` on that clock and is sent as soon as the clock
+is within :meth:`GaitServer.lead_ticks` ticks (the horizon plus one) of it, so a
+lockstep simulator always has the setpoints past its next tick and the two cannot
+deadlock; nothing on that path reads the wall clock. A clock that stops leaves the
+node serving; a clock that jumps back (a restarted simulator) re-anchors the stream
+at the new time and it goes on from the tick it had reached.
+
+With ``use_sim_time`` false, a dedicated thread (SCHED_FIFO when permitted) paces the
+stream to absolute ``perf_counter`` deadlines (sleep, then spin the last
+:data:`SPIN_SECONDS`). Services and parameters run on
+``rclpy.experimental.EventsExecutor``. ``create_timer`` on a SingleThreadedExecutor
+skips ~4 % of ticks at 1 kHz (``../shared/rclpy-timing-facts.md``).
 Tick ``k``'s setpoint time (``header.stamp``) is ``t0 + k / control_rate`` exactly; a
 late tick is still published (catch-up), never skipped. A producer thread (normal
 priority) pre-serializes the messages in chunks, stamps included
@@ -60,6 +71,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -110,12 +122,15 @@ DEFAULT_REALTIME_PRIORITY = 50
 NODE_PARAMETERS = ('control_rate', 'horizon', 'frame_id', 'autostart', 'robot',
                    'realtime_priority', *conversions.STREAM_PARAMETERS)
 
+_CLOCK = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 _LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# Reliable, and a history of 100 messages (0.1-0.2 s): a subscriber stalled for a few
-# ms on a loaded machine still receives every tick (depth 10 lost some here).
-_STREAM = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+# Reliable, and a history of 1000 messages (1-2 s): a subscriber stalled on a loaded
+# machine still receives every tick (depth 10 lost some here, and depth 100 lost some
+# on simulated time, where the stream runs as fast as the simulator).
+_STREAM = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
 
@@ -194,6 +209,7 @@ class GaitServer(Node):
             {name: self._value(name) for name in PARAMETER_SPECS})
         result = synthesize(self._params, self._robot)
 
+        self._sim_time = bool(self._value('use_sim_time'))
         self._rate = int(self._value('control_rate'))
         self._period = 1.0 / self._rate
         self._horizon = int(self._value('horizon'))
@@ -228,7 +244,14 @@ class GaitServer(Node):
         self._current: Optional[Tuple[_Chunk, int]] = None   # last published (chunk, row)
         self._tick = -1                 # last published tick
         self._m0 = time.perf_counter() + START_DELAY     # deadline of tick 0 [s]
-        self._t0 = self.get_clock().now().nanoseconds + int(START_DELAY * 1e9)
+        # Stamp of tick 0 [ns]. On simulated time it is set by the first /clock (and
+        # moved by a clock that jumps back); messages are re-stamped when sent.
+        self._t0 = 0 if self._sim_time else \
+            self.get_clock().now().nanoseconds + int(START_DELAY * 1e9)
+        self._clock_cond = threading.Condition()
+        self._clock_ns: Optional[int] = None    # newest /clock [ns] (simulated time)
+        self._clock_back = False                # /clock jumped back since last read
+        self._restamp = self._sim_time and self._value('stamp_mode') == 'setpoint'
         self._late_ticks = 0
         self._max_lateness = 0.0
         self._lateness = np.zeros(STATS_WINDOW)
@@ -245,6 +268,8 @@ class GaitServer(Node):
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
         self.create_timer(1.0, self._publish_stats)
+        if self._sim_time:
+            self.create_subscription(Clock, '/clock', self._on_clock, _CLOCK)
         self._produce()
         self._threads = [threading.Thread(target=self._stream_loop, name='gait_stream',
                                           daemon=True),
@@ -520,8 +545,79 @@ class GaitServer(Node):
                 return chunk, tick - chunk.first
             self._ring.popleft()
 
+    def lead_ticks(self) -> int:
+        """Ticks sent ahead of ``/clock`` on simulated time: the horizon plus one (>= 2).
+
+        The newest message then reaches at least two ticks past the clock, beyond
+        the end of the tick a lockstep simulator integrates next.
+        """
+        return max(self._horizon, 1) + 1
+
+    def _unheard(self, anchored: bool) -> bool:
+        """Before the stream starts on /clock: nobody subscribes to it yet."""
+        return not anchored and self._pub_trajectory.get_subscription_count() == 0
+
+    def _on_clock(self, msg: Clock) -> None:
+        """Newest simulated time; wakes the stream thread. A jump back is flagged."""
+        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        with self._clock_cond:
+            if self._clock_ns is not None and ns < self._clock_ns:
+                self._clock_back = True
+            self._clock_ns = ns
+            self._clock_cond.notify()
+
     def _stream_loop(self) -> None:
-        """Publish tick after tick at absolute deadlines; never skip one (stream thread)."""
+        """Publish tick after tick (stream thread): on /clock, or to wall-clock deadlines."""
+        if self._sim_time:
+            self._stream_on_clock()
+        else:
+            self._stream_on_wall_clock()
+
+    def _stream_on_clock(self) -> None:
+        """Publish every tick whose stamp is within the lead of /clock; never skip one."""
+        try:
+            lead_ns = stamp_ns(0, self.lead_ticks(), self._rate)
+            tick = 0
+            publish = (self._pub_trajectory.publish, self._pub_zmp.publish,
+                       self._pub_com.publish)
+            anchored = False
+            while not self._halt.is_set():
+                with self._clock_cond:
+                    while not self._halt.is_set() and (
+                            self._clock_ns is None or self._unheard(anchored) or (
+                                not self._clock_back and anchored
+                                and stamp_ns(self._t0, tick, self._rate) - lead_ns
+                                > self._clock_ns)):
+                        self._clock_cond.wait(0.1)
+                    if self._halt.is_set():
+                        break
+                    clock = self._clock_ns
+                    if self._clock_back or not anchored:
+                        # Tick ``tick`` is sent at this clock: re-anchor tick 0's stamp.
+                        self._t0 = clock - stamp_ns(0, tick, self._rate)
+                        if anchored:
+                            self.get_logger().warning(
+                                f'/clock jumped back to {clock * 1e-9:.3f} s (a restarted '
+                                f'simulator?): the stream goes on from tick {tick} there')
+                        self._clock_back = False
+                        anchored = True
+                while stamp_ns(self._t0, tick, self._rate) - lead_ns <= clock:
+                    stamp = stamp_ns(self._t0, tick, self._rate)
+                    chunk, row = self._locate(tick)
+                    messages = (chunk.trajectories[row], chunk.zmp[row], chunk.com[row])
+                    for k, (send, data) in enumerate(zip(publish, messages)):
+                        restamp = self._restamp if k == 0 else True
+                        send(conversions.restamp(data, stamp) if restamp else data)
+                    self._current = (chunk, row)
+                    self._tick = tick
+                    tick += 1
+        except Exception as err:            # noqa: B902 -- context shut down, etc.
+            if not self._halt.is_set() and rclpy.ok():
+                self._stream_error = f'{type(err).__name__}: {err}'
+                self.get_logger().fatal(f'stream thread stopped: {self._stream_error}')
+
+    def _stream_on_wall_clock(self) -> None:
+        """Publish tick after tick at absolute deadlines; never skip one."""
         try:
             self._set_realtime(int(self._value('realtime_priority')))
             tick = 0

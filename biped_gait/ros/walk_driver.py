@@ -56,7 +56,7 @@ class WalkOutcome:
 class WalkDriver(Node):
     """Client of the gait server and listener of the simulator's events."""
 
-    def __init__(self, server: str = '/gait_server', sim: str = '/biped_sim',
+    def __init__(self, server: str = 'gait_server', sim: str = 'biped_sim',
                  **kwargs: Any) -> None:
         """Create the service clients and the event subscription (``kwargs``: Node's)."""
         super().__init__('walk_driver', **kwargs)
@@ -71,7 +71,7 @@ class WalkDriver(Node):
         self.create_subscription(DiagnosticArray, f'{sim}/events', self._on_events,
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.joint_states = 0
-        self.create_subscription(JointState, '/joint_states', self._on_joint_states, 10)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10)
         self._executor = SingleThreadedExecutor()
         self._executor.add_node(self)
         self.on_event: Callable[[Dict[str, str]], None] = lambda event: None
