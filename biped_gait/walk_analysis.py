@@ -174,8 +174,10 @@ def planned_touchdowns(t: np.ndarray, q: np.ndarray, robot: RobotModel) -> np.nd
     """Touchdown times [s] of the planned stream (setpoints at times t, joints (N, 6)).
 
     The planned swing-tip height h above the stance tip (FK of the setpoint, torso
-    upright) lands tangentially, h ~ c (t_td - t)^2, so sqrt(h) is fitted linearly
-    over the last samples of each swing and its zero is the touchdown time.
+    upright) lands tangentially, h = c (t_td - t)^2 (1 + O(t_td - t)), so sqrt(h) is
+    fitted with a quadratic over the last samples of each swing (the quadratic term
+    takes the next order: a straight line is biased by ~0.06 ms at 2 ms samples) and
+    its zero next to the last sample is the touchdown time.
     """
     zero = np.zeros((len(t), 3))
     left, right = tip_positions(zero, q, robot)
@@ -186,10 +188,12 @@ def planned_touchdowns(t: np.ndarray, q: np.ndarray, robot: RobotModel) -> np.nd
     for end in ends:
         idx = np.arange(max(end - 5, 0), end + 1)
         idx = idx[airborne[idx] & (h[idx] < 4e-3)]
-        if len(idx) < 3:
+        if len(idx) < 4:
             continue
-        slope, intercept = np.polyfit(t[idx] - t[end], np.sqrt(h[idx]), 1)
-        times.append(t[end] - intercept / slope)
+        roots = np.roots(np.polyfit(t[idx] - t[end], np.sqrt(h[idx]), 2))
+        roots = roots[np.isreal(roots)].real
+        if len(roots):
+            times.append(t[end] + roots[np.argmin(np.abs(roots))])
     return np.array(times)
 
 

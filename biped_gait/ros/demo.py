@@ -179,7 +179,8 @@ def run(args: argparse.Namespace) -> int:
     procs.start('biped_sim', ['-p', f'bag_dir:={bag_dir}', '-p', f'control_rate:={rate}',
                               '-p', f'friction_coefficient:={params.friction_coefficient}',
                               '-p', f'engine:={args.engine}', '-p', 'use_sim_time:=true',
-                              '-p', f'real_time_factor:={args.real_time_factor}'])
+                              '-p', f'real_time_factor:={args.real_time_factor}',
+                              *[arg for extra in args.sim_param for arg in ('-p', extra)]])
     failures: List[str] = []
     clock: Dict[str, float] = {}
     import rclpy
@@ -299,6 +300,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--stall-timeout', type=float, default=120.0,
                         help='fail when simulated time stands still this long [s] of wall '
                              'time (default 120)')
+    parser.add_argument('--sim-param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='an extra biped_sim parameter (repeatable), e.g. '
+                             'kp:=1000.0')
     parser.add_argument('--real-time-factor', type=float, default=1.0,
                         help='simulated time per wall time (default 1; 0 = as fast as the '
                              'host allows)')
