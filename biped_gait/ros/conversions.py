@@ -237,24 +237,8 @@ class TrajectoryTemplate:
         self.points = int(points)
         self.rate = float(rate)
         self.frame_id = frame_id
-        joints = len(self.joint_names)
-        writer = _CdrWriter()
-        writer.header(frame_id)
-        writer.u32(len(self.joint_names))
-        for name in self.joint_names:
-            writer.string(name)
-        writer.u32(self.points)
-        offsets = []
-        for j in range(self.points):
-            row = []
-            for name in POINT_FIELDS:
-                if name in self.fields:
-                    row.append(writer.doubles(joints))
-                else:
-                    writer.doubles(0)
-            offsets.append(row)
-            writer.time(self._time_ns(j))
-        data = np.frombuffer(bytes(writer.data), dtype=np.uint8)
+        data, offsets = _trajectory_layout(self.joint_names, self.points, self.rate,
+                                           frame_id, self.fields)
         self.template = data
         self.size = len(data)
         # Every double sits at 4 + 8 i (the CDR body is aligned after the 4-byte
@@ -262,12 +246,12 @@ class TrajectoryTemplate:
         self._width = 4 + 8 * -(-(self.size - 4) // 8)
         self._padded = np.zeros(self._width, dtype=np.uint8)
         self._padded[:self.size] = data
-        offsets = np.asarray(offsets, dtype=np.intp).reshape(self.points, len(self.fields))
         # Index (in doubles after the header) of every value, (point, field, joint) order.
-        self._index = ((offsets[:, :, None] - 4) // 8 + np.arange(joints)).reshape(-1)
+        self._index = ((offsets[:, :, None] - 4) // 8
+                       + np.arange(len(self.joint_names))).reshape(-1)
 
     def _time_ns(self, j: int) -> int:
-        return int(round(j * 1e9 / self.rate))
+        return _time_from_start(j, self.rate)
 
     def build(self, positions: np.ndarray, velocities: Optional[np.ndarray] = None,
               accelerations: Optional[np.ndarray] = None,
@@ -342,6 +326,84 @@ class TrajectoryTemplate:
             ok &= ns == self._time_ns(j)
         if not ok:
             raise RuntimeError('pre-serialized JointTrajectory layout does not match rclpy')
+
+
+def _time_from_start(j: int, rate: float) -> int:
+    """``time_from_start`` [ns] of point ``j`` at ``rate`` [Hz]."""
+    return int(round(j * 1e9 / rate))
+
+
+def _write_point(writer: _CdrWriter, joints: int, fields: Sequence[str], j: int,
+                 rate: float) -> Tuple[int, List[int], int]:
+    """Append point ``j``; (its start, the offsets of its chosen fields, of its time)."""
+    start = len(writer.data)
+    row = []
+    for name in POINT_FIELDS:
+        if name in fields:
+            row.append(writer.doubles(joints))
+        else:
+            writer.doubles(0)
+    return start, row, writer.time(_time_from_start(j, rate))
+
+
+def _trajectory_layout_reference(joint_names: Sequence[str], points: int, rate: float,
+                                 frame_id: str, fields: Sequence[str]
+                                 ) -> Tuple[np.ndarray, np.ndarray]:
+    """Serialized JointTrajectory (zero values, stamp 0) and field offsets, point by point.
+
+    The plain CDR walk that :func:`_trajectory_layout` reproduces in numpy (the test
+    oracle: the two agree byte for byte).
+    """
+    writer = _CdrWriter()
+    writer.header(frame_id)
+    writer.u32(len(joint_names))
+    for name in joint_names:
+        writer.string(name)
+    writer.u32(points)
+    offsets = [_write_point(writer, len(joint_names), fields, j, rate)[1]
+               for j in range(points)]
+    return (np.frombuffer(bytes(writer.data), dtype=np.uint8),
+            np.asarray(offsets, dtype=np.intp).reshape(points, len(fields)))
+
+
+def _trajectory_layout(joint_names: Sequence[str], points: int, rate: float, frame_id: str,
+                       fields: Sequence[str]) -> Tuple[np.ndarray, np.ndarray]:
+    """Serialized JointTrajectory (zero values, stamp 0) and field offsets (points, fields).
+
+    The same bytes as :func:`_trajectory_layout_reference`, without a Python loop over
+    the points: a point's bytes depend only on its alignment phase (its offset mod 8)
+    and its ``time_from_start``, and a point ends in the same phase whatever phase it
+    starts in (its positions are a non-empty double sequence, aligned to 8), so from
+    the second point on every point has the same bytes but its time. The first three
+    points are written by the CDR walk, the rest copy the second, then every time is
+    written at once. A 1400-point cycle takes ~0.1 ms instead of ~10 ms.
+    """
+    joints = len(joint_names)
+    writer = _CdrWriter()
+    writer.header(frame_id)
+    writer.u32(joints)
+    for name in joint_names:
+        writer.string(name)
+    writer.u32(points)
+    written = [_write_point(writer, joints, fields, j, rate) for j in range(min(points, 3))]
+    starts = [start for start, _, _ in written]
+    if points <= 3 or (starts[2] - starts[1]) % 8:      # (the second case cannot happen)
+        return _trajectory_layout_reference(joint_names, points, rate, frame_id, fields)
+    size = starts[2] - starts[1]
+    head = np.frombuffer(bytes(writer.data[:starts[1]]), dtype=np.uint8)
+    point = np.frombuffer(bytes(writer.data[starts[1]:starts[2]]), dtype=np.uint8)
+    data = np.concatenate([head, np.tile(point, points - 1)])
+    shift = np.arange(points - 1, dtype=np.intp) * size
+    offsets = np.empty((points, len(fields)), dtype=np.intp)
+    offsets[0] = written[0][1]
+    offsets[1:] = np.asarray(written[1][1], dtype=np.intp) + shift[:, None]
+    # time_from_start of every point: int(round(j * 1e9 / rate)) (the same doubles).
+    ns = np.round(np.arange(1, points, dtype=np.float64) * 1e9 / rate).astype(np.int64)
+    times = np.empty((points - 1, 2), dtype='<u4')
+    times[:, 0], times[:, 1] = np.divmod(ns, _NS)
+    where = (written[1][2] + shift)[:, None] + np.arange(8)
+    data[where] = times.view(np.uint8).reshape(points - 1, 8)
+    return data, offsets
 
 
 class PointTemplate:
