@@ -45,6 +45,8 @@ $(STAMP): requirements.txt setup.py
 	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check \
 		-r requirements.txt -e .
+	@# Compile the numba kernels once (cached in __pycache__), not inside a timed node start.
+	$(VENV)/bin/python -m biped_gait.fast
 	touch $@
 
 test: $(STAMP)

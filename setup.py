@@ -79,6 +79,7 @@ setup(
         'mcap-ros2-support',
         'rosbags',
         'scipy',
+        'numba',          # compiled fast paths; without it the numpy reference runs
     ],
     extras_require={
         'ros': ROS_WHEELS,

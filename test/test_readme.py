@@ -43,7 +43,7 @@ def test_documented_topics_exist_in_the_nodes():
                       (Path(__file__).resolve().parent.parent / 'biped_gait' / 'ros').glob('*.py'))
     for name in ('~/synthesize', '~/validate', '~/start', '~/stop', 'joint_trajectory',
                  '~/gait', '~/zmp', '~/com', '~/report', '/robot_description', '~/markers',
-                 '~/stream_stats', '/joint_states', '~/base_pose', '~/tracking', '~/events',
-                 '~/recorder_stats', '~/reset'):
+                 '~/stream_stats', 'joint_states', '~/base_pose', '~/tracking', '~/events',
+                 '~/recorder_stats', '~/reset', '/clock', '~/real_time_factor'):
         assert f'`{name}`' in README, name
         assert f"'{name}'" in sources, name
