@@ -39,33 +39,32 @@ from typing import Optional, Tuple, Union
 
 import numpy as np
 
+from biped_gait.arrays import readonly
 from biped_gait.dynamics import Dynamics
 from biped_gait.fast import kernels, model_vector
-from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions, SupportLeg,
-                               swing_ankle_index)
+from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions,
+                               SINGLE_SUPPORT_INVERSE, SupportLeg)
 from biped_gait.kinematics import swing_tip_jacobian
+from biped_gait.polynomial import smoothstep
 from biped_gait.robot import RobotModel
 
 ArrayLike = Union[float, np.ndarray]
 
 #: Indices in JOINT_NAMES of the hips and knees (the joints acting in double support).
 _HIP_KNEE = (0, 1, 3, 4)
-_ZERO6 = np.zeros(6)
-_ZERO6.setflags(write=False)
+_ZERO6 = readonly(np.zeros(6))
 
 #: theta = ANGLES[stance] @ q (5x6): absolute angles of joint positions, torso pitch 0
 #: (:func:`~biped_gait.joints.absolute_angles`, linear in q; rates and accelerations alike).
-ANGLES = {leg: absolute_angles(np.eye(6), 0.0, leg).T for leg in SupportLeg}
-for _a in ANGLES.values():
-    _a.setflags(write=False)
+ANGLES = {leg: readonly(absolute_angles(np.eye(6), 0.0, leg).T) for leg in SupportLeg}
 _ANGLES = tuple(ANGLES[leg] for leg in SupportLeg)     # by int(stance), for the hot paths
 
 
-def _readonly(values, shape: Tuple[int, ...], name: str) -> np.ndarray:
-    array = np.array(np.broadcast_to(np.asarray(values, dtype=float), shape))
+def _finite(values, shape: Tuple[int, ...], name: str) -> np.ndarray:
+    """``values`` broadcast to ``shape``, read-only; ValueError naming ``name`` if not finite."""
+    array = readonly(np.broadcast_to(np.asarray(values, dtype=float), shape))
     if not np.all(np.isfinite(array)):
         raise ValueError(f'{name} must be finite, got {array}')
-    array.setflags(write=False)
     return array
 
 
@@ -87,10 +86,10 @@ class ControllerGains:
     torque_limit: ArrayLike = 200.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, 'kp', _readonly(self.kp, (5,), 'kp'))
-        object.__setattr__(self, 'kd', _readonly(self.kd, (5,), 'kd'))
+        object.__setattr__(self, 'kp', _finite(self.kp, (5,), 'kp'))
+        object.__setattr__(self, 'kd', _finite(self.kd, (5,), 'kd'))
         object.__setattr__(self, 'torque_limit',
-                           _readonly(self.torque_limit, (6,), 'torque_limit'))
+                           _finite(self.torque_limit, (6,), 'torque_limit'))
         if np.any(self.kp < 0) or np.any(self.kd < 0):
             raise ValueError(f'gains must be >= 0: {self.kp=} {self.kd=}')
         if np.any(self.torque_limit <= 0):
@@ -122,10 +121,9 @@ class Setpoint:
             value = getattr(self, name)
             if value is None:
                 continue
-            value = np.array(value, dtype=float)
+            value = readonly(value, float)
             if value.shape != (6,):
                 raise ValueError(f'{name}: {value.shape=} but 6 joints')
-            value.setflags(write=False)
             object.__setattr__(self, name, value)
 
     @classmethod
@@ -184,12 +182,7 @@ class TrackingController:
         self._single = {}
         self._b = {}
         for leg in SupportLeg:
-            b = actuation_matrix(leg, double_support=False)
-            active = [i for i in range(6) if i != swing_ankle_index(leg)]
-            p = np.zeros((6, 5))
-            p[active] = np.linalg.inv(b[:, active])
-            p.setflags(write=False)
-            self._single[leg] = p
+            self._single[leg] = SINGLE_SUPPORT_INVERSE[leg]
             self._b[leg] = actuation_matrix(leg, double_support=True)
         self._single_by_index = tuple(self._single[leg] for leg in SupportLeg)
         self._b_by_index = tuple(self._b[leg] for leg in SupportLeg)
@@ -502,10 +495,10 @@ class BlendedSetpoints:
     """A smooth switch from one setpoint source to another (e.g. hold -> resumed stream).
 
     ``w(t)`` rises from 0 at ``start`` to 1 at ``start + duration`` as the quintic
-    smoothstep 10 s^3 - 15 s^4 + 6 s^5; the setpoint is ``(1 - w) a + w b`` in
-    position (velocity and acceleration include the derivatives of w) and has no
-    effort (the model's feedforward) and is not ``planned`` until the blend is over,
-    then it is ``b`` as is.
+    smoothstep 10 s^3 - 15 s^4 + 6 s^5 (:func:`~biped_gait.polynomial.smoothstep`); the
+    setpoint is ``(1 - w) a + w b`` in position (velocity and acceleration include the
+    derivatives of w) and has no effort (the model's feedforward) and is not
+    ``planned`` until the blend is over, then it is ``b`` as is.
 
     Args:
         first: source before the switch, setpoint of time [s].
@@ -534,9 +527,9 @@ class BlendedSetpoints:
             return a
         b = self.second(t)
         s = (t - self.start) / self.duration
-        w = s ** 3 * (10 - 15 * s + 6 * s * s)
-        dw = 30 * s * s * (1 - s) ** 2 / self.duration
-        ddw = 60 * s * (1 - s) * (1 - 2 * s) / self.duration ** 2
+        w = smoothstep(s)
+        dw = smoothstep(s, 1) / self.duration
+        ddw = smoothstep(s, 2) / self.duration ** 2
         dp, dv = b.positions - a.positions, b.velocities - a.velocities
         return Setpoint.make(a.positions + w * dp, a.velocities + w * dv + dw * dp,
                              a.accelerations + w * (b.accelerations - a.accelerations)

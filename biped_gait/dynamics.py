@@ -20,6 +20,7 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from biped_gait.arrays import readonly
 from biped_gait.kinematics import (com_kinematics, swing_tip_jacobian,
                                    swing_tip_jacobian_dot_times_rate, unit)
 from biped_gait.robot import RobotModel
@@ -32,8 +33,7 @@ class Dynamics:
         """Precompute M = K^T diag(m) K and the gravity weights for ``robot``."""
         self.robot = robot
         k = robot.com_coefficients()
-        self._m = k.T @ np.diag(robot.mass) @ k
-        self._m.setflags(write=False)
+        self._m = readonly(k.T @ np.diag(robot.mass) @ k, copy=False)
         self._weights = robot.mass @ k           # sum_i m_i K_ij
         self._inertia = np.diag(robot.inertia)
 

@@ -17,6 +17,7 @@ from typing import Dict, Optional
 
 import numpy as np
 
+from biped_gait.arrays import readonly
 from biped_gait.robot import RobotModel
 
 _OFF = ('0', 'false', 'no', 'off')
@@ -77,8 +78,7 @@ def model_vector(robot: RobotModel) -> np.ndarray:
     out = np.concatenate([m.ravel(), robot.inertia, robot.gravity * w, w,
                           robot.tip_coefficients(), [robot.total_mass * robot.gravity],
                           robot.length[:2]])
-    out.setflags(write=False)
-    return out
+    return readonly(out, copy=False)
 
 
 def warm_up() -> float:

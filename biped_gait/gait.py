@@ -14,22 +14,17 @@ from typing import Dict, Optional
 import numpy as np
 
 from biped_gait import inverse_dynamics
+from biped_gait.arrays import readonly
 from biped_gait.dynamics import Dynamics
 from biped_gait.fast import model_vector, synthesis_kernels
 from biped_gait.hip import HipTrajectory
 from biped_gait.joints import (actuation_matrix, joint_positions, joint_torques_single_support,
-                               Phase, SELECTION, SupportLeg)
+                               MIRROR, Phase, SELECTION, SupportLeg)
 from biped_gait.kinematics import com_kinematics, leg_ik, leg_rates
 from biped_gait.parameters import GaitParameters
 from biped_gait.robot import RobotModel
 from biped_gait.swing import SwingTrajectory
 from biped_gait.zmp import zmp_from_links
-
-
-def _readonly(array: np.ndarray) -> np.ndarray:
-    array = np.ascontiguousarray(array)
-    array.setflags(write=False)
-    return array
 
 
 @dataclass(frozen=True)
@@ -184,9 +179,6 @@ def _evaluate_step_fast(kern, gait: 'Gait', t: np.ndarray) -> Optional[Dict[str,
             'zmp': zmp, 'com': com}
 
 
-_MIRROR = np.array([3, 4, 5, 0, 1, 2])
-
-
 @dataclass(frozen=True)
 class Gait:
     """A synthesised gait: parameters with V_h1, V_h2 resolved, and its polynomials.
@@ -234,27 +226,23 @@ class Gait:
         def joints(values: np.ndarray) -> np.ndarray:
             return np.where(right[:, None], values @ right_sel.T, values @ left_sel.T)
 
-        tau = np.where(right[:, None], ev['tau'][:, _MIRROR], ev['tau'])
+        tau = np.where(right[:, None], ev['tau'][:, MIRROR], ev['tau'])
         offset = np.stack([step * self.step_advance, np.zeros_like(local)], -1)
         stance_tip = offset
         swing_tip = motion.swing_tip + offset
         rear, front = ev['rear_force'], ev['front_force']
-        return GaitSamples(
-            time=_readonly(time), step=_readonly(step),
-            stance=_readonly(right.astype(np.int8)), phase=_readonly(motion.phase),
-            theta=_readonly(motion.theta), dtheta=_readonly(motion.dtheta),
-            ddtheta=_readonly(motion.ddtheta),
-            positions=_readonly(joints(motion.theta)),
-            velocities=_readonly(joints(motion.dtheta)),
-            accelerations=_readonly(joints(motion.ddtheta)),
-            efforts=_readonly(tau),
-            hip=_readonly(motion.hip + offset), com=_readonly(ev['com'] + offset),
-            zmp=_readonly(ev['zmp'] + offset[:, 0]),
-            stance_tip=_readonly(stance_tip), swing_tip=_readonly(swing_tip),
-            left_tip=_readonly(np.where(right[:, None], swing_tip, stance_tip)),
-            right_tip=_readonly(np.where(right[:, None], stance_tip, swing_tip)),
-            grf_left=_readonly(np.where(right[:, None], front, rear)),
-            grf_right=_readonly(np.where(right[:, None], rear, front)))
+        arrays = {
+            'time': time, 'step': step, 'stance': right.astype(np.int8), 'phase': motion.phase,
+            'theta': motion.theta, 'dtheta': motion.dtheta, 'ddtheta': motion.ddtheta,
+            'positions': joints(motion.theta), 'velocities': joints(motion.dtheta),
+            'accelerations': joints(motion.ddtheta), 'efforts': tau,
+            'hip': motion.hip + offset, 'com': ev['com'] + offset,
+            'zmp': ev['zmp'] + offset[:, 0], 'stance_tip': stance_tip, 'swing_tip': swing_tip,
+            'left_tip': np.where(right[:, None], swing_tip, stance_tip),
+            'right_tip': np.where(right[:, None], stance_tip, swing_tip),
+            'grf_left': np.where(right[:, None], front, rear),
+            'grf_right': np.where(right[:, None], rear, front)}
+        return GaitSamples(**{name: readonly(value, copy=False) for name, value in arrays.items()})
 
     def remember_step(self, t: np.ndarray, evaluation: Dict[str, np.ndarray]) -> None:
         """Keep ``evaluate_step(self, t)`` for :meth:`sample` (set by the synthesis)."""

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from biped_gait.arrays import readonly
 from biped_gait.polynomial import evaluate
 
 
@@ -51,9 +52,7 @@ class HipTrajectory:
 
     def __post_init__(self) -> None:
         for name in ('c', 'd'):
-            value = np.array(getattr(self, name), dtype=float)
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
+            object.__setattr__(self, name, readonly(getattr(self, name), float))
 
     def single(self, t: np.ndarray, derivative: int = 0) -> np.ndarray:
         """(..., 2) hip x, y (or derivative) in single support at t [s]."""

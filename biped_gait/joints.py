@@ -26,8 +26,14 @@ from typing import Tuple
 
 import numpy as np
 
+from biped_gait.arrays import readonly
+
 JOINT_NAMES: Tuple[str, ...] = ('left_hip', 'left_knee', 'left_ankle',
                                 'right_hip', 'right_knee', 'right_ankle')
+
+#: Left <-> right permutation of JOINT_NAMES order: ``values[..., MIRROR]`` is what the
+#: other leg's joints had (a right-stance step's torques from a left-stance one's).
+MIRROR = readonly([3, 4, 5, 0, 1, 2])
 
 
 class SupportLeg(enum.IntEnum):
@@ -62,9 +68,7 @@ def _selection(stance: SupportLeg) -> np.ndarray:
     return s
 
 
-SELECTION = {leg: _selection(leg) for leg in SupportLeg}
-for _s in SELECTION.values():
-    _s.setflags(write=False)
+SELECTION = {leg: readonly(_selection(leg), copy=False) for leg in SupportLeg}
 
 
 def swing_ankle_index(stance: SupportLeg) -> int:
@@ -114,11 +118,12 @@ def _single_support_inverse(stance: SupportLeg) -> np.ndarray:
     active = [i for i in range(6) if i != swing_ankle_index(stance)]
     inv = np.zeros((6, 5))
     inv[active] = np.linalg.inv(b[:, active])
-    inv.setflags(write=False)
-    return inv
+    return readonly(inv, copy=False)
 
 
-_SINGLE_SUPPORT_INVERSE = {leg: _single_support_inverse(leg) for leg in SupportLeg}
+#: P (6x5) by stance leg: joint torques = P T_theta in single support (the five acting
+#: joints solved exactly, the swing ankle's row zero).
+SINGLE_SUPPORT_INVERSE = {leg: _single_support_inverse(leg) for leg in SupportLeg}
 
 
 def joint_torques_single_support(t_theta: np.ndarray, stance: SupportLeg) -> np.ndarray:
@@ -127,4 +132,4 @@ def joint_torques_single_support(t_theta: np.ndarray, stance: SupportLeg) -> np.
     The five acting joints (stance ankle, both knees, both hips) are solved
     exactly; the swing ankle torque is zero.
     """
-    return np.asarray(t_theta) @ _SINGLE_SUPPORT_INVERSE[stance].T
+    return np.asarray(t_theta) @ SINGLE_SUPPORT_INVERSE[stance].T

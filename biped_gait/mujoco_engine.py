@@ -81,6 +81,7 @@ from xml.sax.saxutils import quoteattr
 import mujoco
 import numpy as np
 
+from biped_gait.arrays import readonly
 from biped_gait.controller import ANGLES, ControllerGains, Setpoint, TrackingController
 from biped_gait.exceptions import SimulationError
 from biped_gait.joints import absolute_angles, joint_positions, SELECTION, SupportLeg
@@ -210,12 +211,6 @@ def build_model(robot: RobotModel, friction: float = 0.8,
                 config: MujocoConfig = MujocoConfig()) -> 'mujoco.MjModel':
     """Compiled MuJoCo model of :func:`build_mjcf`."""
     return mujoco.MjModel.from_xml_string(build_mjcf(robot, friction, config))
-
-
-def _ro(array: np.ndarray) -> np.ndarray:
-    array = np.array(array, dtype=float)
-    array.setflags(write=False)
-    return array
 
 
 class MujocoSimulator:
@@ -563,16 +558,18 @@ class MujocoSimulator:
         normal = forces['left'][1] + forces['right'][1]
         cop = (sum(tips[s][0] * forces[s][1] + ankle[s] for s in _SIDES) / normal
                if normal > 0 else float('nan'))
+        arrays = {'theta': theta, 'dtheta': dtheta,
+                  'positions': joint_positions(theta, self.stance),
+                  'velocities': joint_positions(dtheta, self.stance),
+                  'torques': self.torque, 'hip': self.data.qpos[:2],
+                  'left_tip': tips['left'], 'right_tip': tips['right'],
+                  'left_force': forces['left'], 'right_force': forces['right']}
         return SimState(
-            time=self.time, theta=_ro(theta), dtheta=_ro(dtheta), stance=self.stance,
-            mode=self.mode, stance_x=float(tips[_side(self.stance)][0]),
-            positions=_ro(joint_positions(theta, self.stance)),
-            velocities=_ro(joint_positions(dtheta, self.stance)),
-            torques=_ro(self.torque), hip=_ro(self.data.qpos[:2]),
-            left_tip=_ro(tips['left']), right_tip=_ro(tips['right']),
-            left_force=_ro(forces['left']), right_force=_ro(forces['right']),
+            time=self.time, stance=self.stance, mode=self.mode,
+            stance_x=float(tips[_side(self.stance)][0]),
             left_ankle_torque=ankle['left'], right_ankle_torque=ankle['right'],
-            cop=float(cop), fallen=self.fallen)
+            cop=float(cop), fallen=self.fallen,
+            **{name: readonly(value, float) for name, value in arrays.items()})
 
     def energy(self) -> float:
         """Kinetic plus potential energy [J] (MuJoCo's; potential zero at z = 0)."""

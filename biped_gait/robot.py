@@ -15,16 +15,11 @@ from typing import Optional, Union
 import numpy as np
 import yaml
 
+from biped_gait.arrays import readonly
 from biped_gait.exceptions import RobotModelError
 from biped_gait.resources import config_path, share_dir
 
 LINK_NAMES = ('stance_shank', 'stance_thigh', 'torso', 'swing_thigh', 'swing_shank')
-
-
-def _readonly(values) -> np.ndarray:
-    array = np.array(values, dtype=float)
-    array.setflags(write=False)
-    return array
 
 
 @dataclass(frozen=True)
@@ -49,7 +44,7 @@ class RobotModel:
 
     def __post_init__(self) -> None:
         for field in ('mass', 'inertia', 'length', 'com'):
-            value = _readonly(getattr(self, field))
+            value = readonly(getattr(self, field), float)
             if value.shape != (5,):
                 raise RobotModelError(field, f'{value.shape=} but 5 links')
             if not np.all(np.isfinite(value)):

@@ -72,6 +72,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
+from biped_gait.arrays import readonly
 from biped_gait.controller import ANGLES, ControllerGains, Setpoint, TrackingController
 from biped_gait.dynamics import Dynamics
 from biped_gait.exceptions import SimulationError
@@ -81,8 +82,7 @@ from biped_gait.joints import (absolute_angles, actuation_matrix, joint_position
 from biped_gait.robot import RobotModel
 
 #: Relabelling of theta at a leg exchange (1<->5, 2<->4).
-EXCHANGE = np.array([4, 3, 2, 1, 0])
-EXCHANGE.setflags(write=False)
+EXCHANGE = readonly([4, 3, 2, 1, 0])
 
 SetpointSource = Callable[[float], Setpoint]
 
@@ -215,12 +215,6 @@ class SimState:
     right_ankle_torque: float
     cop: float
     fallen: bool
-
-
-def _ro(array: np.ndarray) -> np.ndarray:
-    array = np.array(array, dtype=float)
-    array.setflags(write=False)
-    return array
 
 
 def _side(leg: SupportLeg) -> str:
@@ -685,7 +679,7 @@ class HybridSimulator:
             {'velocity_jump': float(np.max(np.abs(jump))), 'tip_vx': float(tip_v[0]),
              'tip_vy': float(tip_v[1]), 'x': self.front_x, 'height': float(rel[1]),
              'planned_height': planned, 'tolerance_rule': float(rule == 'tolerance')},
-            _ro(jump)))
+            readonly(jump, float)))
 
     def _check_contacts(self, acc: np.ndarray, lam: Optional[np.ndarray],
                         setpoints: SetpointSource, events: List[SimEvent]) -> bool:
@@ -822,18 +816,19 @@ class HybridSimulator:
         cop = ((stance_tip[0] * rear[1] + st_ankle + swing_tip[0] * front[1] + sw_ankle)
                / normal) if normal > 0 else float('nan')
         left = self.stance == SupportLeg.LEFT
+        arrays = {'theta': th, 'dtheta': self.dtheta,
+                  'positions': joint_positions(th, self.stance),
+                  'velocities': joint_positions(self.dtheta, self.stance),
+                  'torques': self.torque, 'hip': hip,
+                  'left_tip': stance_tip if left else swing_tip,
+                  'right_tip': swing_tip if left else stance_tip,
+                  'left_force': rear if left else front, 'right_force': front if left else rear}
         return SimState(
-            time=self.time, theta=_ro(th), dtheta=_ro(self.dtheta), stance=self.stance,
-            mode=self.mode, stance_x=self.stance_x,
-            positions=_ro(joint_positions(th, self.stance)),
-            velocities=_ro(joint_positions(self.dtheta, self.stance)),
-            torques=_ro(self.torque), hip=_ro(hip),
-            left_tip=_ro(stance_tip if left else swing_tip),
-            right_tip=_ro(swing_tip if left else stance_tip),
-            left_force=_ro(rear if left else front), right_force=_ro(front if left else rear),
+            time=self.time, stance=self.stance, mode=self.mode, stance_x=self.stance_x,
             left_ankle_torque=st_ankle if left else sw_ankle,
             right_ankle_torque=sw_ankle if left else st_ankle,
-            cop=float(cop), fallen=self.fallen)
+            cop=float(cop), fallen=self.fallen,
+            **{name: readonly(value, float) for name, value in arrays.items()})
 
     def energy(self) -> float:
         """Kinetic plus potential energy [J] (potential zero at the ground)."""

@@ -33,12 +33,12 @@ import numpy as np
 
 from biped_gait import inverse_dynamics
 from biped_gait.gait import Gait, GaitSamples
-from biped_gait.joints import absolute_angles, Phase, SupportLeg
+from biped_gait.joints import absolute_angles, MIRROR, Phase, SupportLeg
 from biped_gait.kinematics import points
+from biped_gait.polynomial import smoothstep
 
 #: Duration [s] over which the joint velocities are brought to zero when stopping.
 HOLD_SETTLE_TIME = 0.2
-_MIRROR = np.array([3, 4, 5, 0, 1, 2])
 _EPS = 1e-9
 
 
@@ -149,7 +149,7 @@ def static_double_support_efforts(gait: Gait) -> np.ndarray:
     zero = np.zeros_like(samples.theta)
     tau, _, _ = inverse_dynamics.double_support(gait.dynamics, samples.theta, zero, zero,
                                                 SupportLeg.LEFT)
-    tau[1] = tau[1][_MIRROR]
+    tau[1] = tau[1][MIRROR]
     return tau
 
 
@@ -289,7 +289,8 @@ class Blend:
     b is the quintic with b(0) = d0, b'(0) = d1, b''(0) = d2 and b = b' = b'' = 0
     at s = ``duration``, where s = (k - start_tick) / rate [s]; it is zero after.
     The CoM offset decays as com0 (1 - h(s / duration)) with the smoothstep
-    h(u) = 10 u^3 - 15 u^4 + 6 u^5. The ZMP is not blended.
+    h(u) = 10 u^3 - 15 u^4 + 6 u^5 (:func:`~biped_gait.polynomial.smoothstep`). The ZMP
+    is not blended.
 
     Args:
         start_tick: tick where s = 0.
@@ -326,8 +327,7 @@ class Blend:
         acc = np.where(active, powers[:, :4] @ (c[2:] * np.array([2.0, 6.0, 12.0, 20.0])[:, None]),
                        0.0)
         u = s / self.duration
-        com = np.where(active, (1.0 - u ** 3 * (10 - 15 * u + 6 * u ** 2))[:, None] * self.com0,
-                       0.0)
+        com = np.where(active, (1.0 - smoothstep(u))[:, None] * self.com0, 0.0)
         return pos, vel, acc, com
 
 

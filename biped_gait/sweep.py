@@ -38,6 +38,7 @@ from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tup
 
 import numpy as np
 
+from biped_gait.arrays import readonly
 from biped_gait.exceptions import InvalidParameterError, UnknownParameterError
 from biped_gait.parameters import GaitParameters, PARAMETER_SPECS
 from biped_gait.robot import load_robot, RobotModel
@@ -157,12 +158,6 @@ def evaluate_chunk(task: Mapping[str, Any]) -> List[Cell]:
     return [evaluate_cell({x_name: x, y_name: y}, base, robot) for x, y in task['cells']]
 
 
-def _readonly(array: np.ndarray) -> np.ndarray:
-    array = np.array(array)
-    array.setflags(write=False)
-    return array
-
-
 @dataclass(frozen=True, eq=False)
 class SweepResult:
     """A feasibility / margin map over ``x_name`` x ``y_name`` (arrays read-only).
@@ -203,7 +198,7 @@ class SweepResult:
 
     def __post_init__(self) -> None:
         for name in ('x_values', 'y_values') + self._GRIDS:
-            object.__setattr__(self, name, _readonly(getattr(self, name)))
+            object.__setattr__(self, name, readonly(getattr(self, name)))
 
     @property
     def shape(self) -> Tuple[int, int]:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from biped_gait.arrays import readonly
 from biped_gait.exceptions import InfeasibleGaitError
 from biped_gait.polynomial import basis_row, evaluate
 
@@ -32,9 +33,7 @@ class SwingTrajectory:
 
     def __post_init__(self) -> None:
         for name in ('a', 'b'):
-            value = np.array(getattr(self, name), dtype=float)
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
+            object.__setattr__(self, name, readonly(getattr(self, name), float))
 
     def position(self, t: np.ndarray, derivative: int = 0) -> np.ndarray:
         """(..., 2) x, y of the tip (or its derivative) at times t [s]."""

@@ -19,14 +19,13 @@ from biped_gait.exceptions import InfeasibleGaitError
 from biped_gait.gait import evaluate_step, Gait
 from biped_gait.hip import solve_hip
 from biped_gait.hip_velocity import optimise_hip_velocities
-from biped_gait.joints import JOINT_NAMES, joint_positions, Phase, SupportLeg
+from biped_gait.joints import JOINT_NAMES, joint_positions, MIRROR, Phase, SupportLeg
 from biped_gait.open_parameters import choose_open_parameters, OPEN
 from biped_gait.parameters import GaitParameters
 from biped_gait.robot import load_robot, RobotModel
 from biped_gait.swing import solve_swing
 from biped_gait.zmp import friction_ratio, segment_margin
 
-_MIRROR = [3, 4, 5, 0, 1, 2]      # left <-> right joints (JOINT_NAMES order)
 #: Samples per second used to validate a step and compute the report.
 VALIDATION_RATE = 1000.0
 
@@ -202,12 +201,12 @@ def _validate(gait: Gait, ev: Dict[str, np.ndarray]) -> GaitReport:
     before = motion.dtheta[touchdown]
     after = gait.dynamics.impact(motion.theta[touchdown], before)
     peaks = np.abs(ev['tau']).max(axis=0)
-    peaks = np.maximum(peaks, peaks[_MIRROR])     # a cycle has both stances
+    peaks = np.maximum(peaks, peaks[MIRROR])     # a cycle has both stances
     energy = energetics(motion.t, ev['tau'], joint_positions(motion.dtheta, SupportLeg.LEFT),
                         JOINT_NAMES, gait.robot.total_mass, gait.robot.gravity,
                         p.step_length / 2)
     powers = np.array([energy.peak_power[n] for n in JOINT_NAMES])
-    powers = np.maximum(powers, powers[_MIRROR])
+    powers = np.maximum(powers, powers[MIRROR])
     return GaitReport(
         t_m=gait.swing.t_m, v_h1=float(p.hip_velocity_start),
         v_h2=float(p.hip_velocity_junction), stability_margin=margin,
