@@ -44,6 +44,6 @@ def test_documented_topics_exist_in_the_nodes():
     for name in ('~/synthesize', '~/validate', '~/start', '~/stop', 'joint_trajectory',
                  '~/gait', '~/zmp', '~/com', '~/report', '/robot_description', '~/markers',
                  '~/stream_stats', 'joint_states', '~/base_pose', '~/tracking', '~/events',
-                 '~/recorder_stats', '~/reset', '/clock', '~/real_time_factor'):
+                 '~/reset', '/clock', '~/real_time_factor', '/diagnostics'):
         assert f'`{name}`' in README, name
         assert f"'{name}'" in sources, name

@@ -67,6 +67,9 @@ topic                              type                                        r
 ``/clock``                         rosgraph_msgs/Clock: simulated time          every tick
                                    (``use_sim_time`` true)
 ``~/real_time_factor``             std_msgs/Float64: achieved real-time factor  1 Hz (wall)
+``/diagnostics``                   diagnostic_msgs/DiagnosticArray: real-time   1 Hz (wall)
+                                   factor, simulation state, recorder counts
+                                   (levels: :mod:`biped_gait.ros.diagnostics`)
 ``/tf`` (bag; live only with       tf2_msgs/TFMessage: ``frame_id`` ->          ``tf_rate``
 ``tf2_msgs``)                      ``base_link`` and every URDF link frame
 =================================  ==========================================  ==========
@@ -83,6 +86,11 @@ that records every topic of the graph raw; ``/tf`` is written directly
 server's ``~/report`` goes in as MCAP metadata (``gait_parameters``,
 ``gait_report``) and ``/robot_description`` as the attachment ``biped.urdf``.
 SIGINT/SIGTERM finish the bag.
+
+Parameters: :data:`PARAMETERS`, each declared once with its range
+(:class:`~biped_gait.ros.param_specs.NodeParameter`): the descriptor shows it
+(``ros2 param describe``) and the on-set callback refuses a value outside it, naming
+the parameter and the range; the ``diagnostics.*`` thresholds of ``/diagnostics`` too.
 
 Services: ``~/reset`` (std_srvs/Trigger): restart the simulation from the current
 setpoint, e.g. after a fall.
@@ -102,7 +110,7 @@ from typing import Any, Dict, List, Optional, Tuple
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.exceptions import ParameterException
@@ -123,6 +131,10 @@ from biped_gait.controller import ControllerGains
 from biped_gait.exceptions import BagError, BipedGaitError
 from biped_gait.joints import JOINT_NAMES
 from biped_gait.robot import load_robot
+from biped_gait.ros import diagnostics
+from biped_gait.ros.diagnostics import BIPED_SIM_THRESHOLDS, SimulationHealth
+from biped_gait.ros.param_specs import NodeParameter
+from biped_gait.ros.recorder import MAX_BAG_DURATION_LIMIT, MAX_BAG_SIZE_LIMIT
 from biped_gait.sim_runtime import (ClockMode, ClockRepeat, EventReport, Failure, FinalStats,
                                     GainsUpdate, LogRecord, RateReport, Ready, ResetRequest,
                                     RuntimeSettings, SimulationLoop, StartPermit, StreamPoints,
@@ -167,68 +179,81 @@ try:                                        # not in the wheels: /tf goes only t
 except ImportError:                         # pragma: no cover - depends on the install
     TFMessage = None
 
-#: name -> (default, description, dynamic at run time). Numbers accept ints and doubles.
-PARAMETERS: Dict[str, Tuple[Any, str, bool]] = {
-    'kp': (2500.0, 'PD position gain K_p [1/s^2] (omega_n^2 of the error dynamics)', True),
-    'kd': (100.0, 'PD velocity gain K_d [1/s] (2 zeta omega_n)', True),
-    'torque_limit': (200.0, 'per-joint torque limit [N m]', True),
-    'integrator_step': (5e-4, 'RK4 step [s]', False),
-    'control_rate': (500.0, 'control and publishing rate [Hz]', False),
-    'real_time_factor': (1.0, 'simulated time per wall time with use_sim_time (1 = real '
-                              'time, 0 = as fast as possible); a slower host makes '
-                              'simulated time run slower, it never jumps', False),
-    'stream_timeout': (0.2, 'use_sim_time false: no setpoint for this long [s] = stream '
-                            'lost: hold', False),
-    'lockstep_timeout': (10.0, 'use_sim_time true: waiting this long [s] of wall time for '
-                               'the next setpoint = stream lost: hold (simulated time goes '
-                               'on)', False),
-    'stream_delay': (0.02, 'use_sim_time false: the simulation runs this long [s] behind '
-                           'the setpoint times of the stream: a margin for late messages',
-                     False),
-    'max_lag': (1.0, 'use_sim_time false: this far [s] behind the wall-clock stream the '
-                     'simulation stops with an overrun error', False),
-    'tick_sleep': (0.0, 'test aid: wall time [s] slept after every tick, to make the '
-                        'simulation slower than real time on purpose', False),
-    'start_delay': (1.0, 'wait after the first setpoint before simulating [s] (the '
-                         'embedded recorder subscribes to the graph meanwhile)', False),
-    'hold_time_constant': (0.05, 'damping time constant of the hold [s]', False),
-    'resume_blend': (0.5, 'blend from the hold into a resumed stream [s]', False),
-    'friction_coefficient': (0.8, 'tip-ground friction coefficient mu [-] (slip check)',
-                             False),
-    'fall_hip_height': (0.35, 'a hip below this height [m] is a fall', False),
-    'fall_torso_tilt': (0.7, '|torso pitch| above this [rad] is a fall', False),
-    'scrape_clearance': (0.01, 'a swing tip touching the ground while planned higher '
-                               'than this [m] is a fall', False),
-    'contact_tolerance': (1e-4, 'touchdown hover tolerance [m] once the plan has the '
-                                'tip on the ground', False),
-    'tf_rate': (100.0, 'rate of /tf into the bag [Hz]; 0 = every control tick', False),
-    'aux_rate': (100.0, 'rate of ~/zmp, ~/ground_reaction/*, ~/base_pose and ~/tracking '
-                        '[Hz]; 0 = every control tick (/joint_states: every tick)', False),
-    'frame_id': ('odom', 'world frame of ~/zmp, ~/base_pose and /tf', False),
-    'record': (True, 'record the whole graph into bag_dir', False),
-    'max_bag_duration': (float(DEFAULT_MAX_BAG_DURATION), 'split the bag into a new file '
-                         'after this long [s] of recording (0 = never)', False),
-    'max_bag_size': (DEFAULT_MAX_BAG_SIZE, 'split the bag into a new file at this size '
-                     '[bytes] (0 = never)', False),
-    'bag_dir': ('bags/biped_sim', 'bag directory (a new sibling if it exists)', False),
-    'report_topic': ('gait_server/report', 'gait report (transient local) to store as '
-                                           'bag metadata', False),
-    'robot': ('paper', "robot model: 'paper', a name in config/robots/ or a YAML path",
-              False),
-    'engine': ('paper', "dynamics engine: 'paper' (the Appendix model, A1-A3) or 'mujoco' "
-               '(biped_gait.mujoco_engine, same robot file and controller)', False),
-}
-
 #: Values of the ``engine`` parameter.
 ENGINES = ('paper', 'mujoco')
 
-_POSITIVE = ('integrator_step', 'control_rate', 'stream_timeout', 'hold_time_constant', 'max_lag',
-             'lockstep_timeout',
-             'resume_blend', 'friction_coefficient', 'fall_torso_tilt', 'scrape_clearance',
-             'torque_limit')
-_NON_NEGATIVE = ('kp', 'kd', 'fall_hip_height', 'contact_tolerance', 'tf_rate', 'aux_rate',
-                 'start_delay', 'stream_delay', 'real_time_factor', 'tick_sleep',
-                 'max_bag_duration')
+#: name -> declaration: default, description, dynamic at run time, range. Numbers with a
+#: float default accept ints and doubles; each range is the descriptor's (``ros2 param
+#: describe``) and the on-set callback's, from this one declaration.
+PARAMETERS: Dict[str, NodeParameter] = {
+    'kp': NodeParameter(2500.0, 'PD position gain K_p [1/s^2] (omega_n^2 of the error '
+                                'dynamics)', True, (0.0, 1e6)),
+    'kd': NodeParameter(100.0, 'PD velocity gain K_d [1/s] (2 zeta omega_n)', True,
+                        (0.0, 1e5)),
+    'torque_limit': NodeParameter(200.0, 'per-joint torque limit [N m]', True, (1e-3, 1e5)),
+    'integrator_step': NodeParameter(5e-4, 'RK4 step [s]', False, (1e-6, 0.1)),
+    'control_rate': NodeParameter(500.0, 'control and publishing rate [Hz]', False,
+                                  (1.0, 10000.0)),
+    'real_time_factor': NodeParameter(
+        1.0, 'simulated time per wall time with use_sim_time (1 = real time, 0 = as fast as '
+             'possible); a slower host makes simulated time run slower, it never jumps',
+        False, (0.0, 1000.0)),
+    'stream_timeout': NodeParameter(0.2, 'use_sim_time false: no setpoint for this long [s] '
+                                         '= stream lost: hold', False, (1e-3, 3600.0)),
+    'lockstep_timeout': NodeParameter(
+        10.0, 'use_sim_time true: waiting this long [s] of wall time for the next setpoint = '
+              'stream lost: hold (simulated time goes on)', False, (1e-3, 3600.0)),
+    'stream_delay': NodeParameter(
+        0.02, 'use_sim_time false: the simulation runs this long [s] behind the setpoint '
+              'times of the stream: a margin for late messages', False, (0.0, 10.0)),
+    'max_lag': NodeParameter(
+        1.0, 'use_sim_time false: this far [s] behind the wall-clock stream the simulation '
+             'stops with an overrun error', False, (1e-3, 3600.0)),
+    'tick_sleep': NodeParameter(
+        0.0, 'test aid: wall time [s] slept after every tick, to make the simulation slower '
+             'than real time on purpose', False, (0.0, 1.0)),
+    'start_delay': NodeParameter(
+        1.0, 'wait after the first setpoint before simulating [s] (the embedded recorder '
+             'subscribes to the graph meanwhile)', False, (0.0, 3600.0)),
+    'hold_time_constant': NodeParameter(0.05, 'damping time constant of the hold [s]', False,
+                                        (1e-4, 100.0)),
+    'resume_blend': NodeParameter(0.5, 'blend from the hold into a resumed stream [s]', False,
+                                  (1e-4, 100.0)),
+    'friction_coefficient': NodeParameter(
+        0.8, 'tip-ground friction coefficient mu [-] (slip check)', False, (0.01, 10.0)),
+    'fall_hip_height': NodeParameter(0.35, 'a hip below this height [m] is a fall', False,
+                                     (0.0, 10.0)),
+    'fall_torso_tilt': NodeParameter(0.7, '|torso pitch| above this [rad] is a fall', False,
+                                     (1e-3, math.pi)),
+    'scrape_clearance': NodeParameter(
+        0.01, 'a swing tip touching the ground while planned higher than this [m] is a fall',
+        False, (1e-6, 1.0)),
+    'contact_tolerance': NodeParameter(
+        1e-4, 'touchdown hover tolerance [m] once the plan has the tip on the ground', False,
+        (0.0, 0.1)),
+    'tf_rate': NodeParameter(100.0, 'rate of /tf into the bag [Hz]; 0 = every control tick',
+                             False, (0.0, 10000.0)),
+    'aux_rate': NodeParameter(
+        100.0, 'rate of ~/zmp, ~/ground_reaction/*, ~/base_pose and ~/tracking [Hz]; 0 = '
+               'every control tick (joint_states: every tick)', False, (0.0, 10000.0)),
+    'frame_id': NodeParameter('odom', 'world frame of ~/zmp, ~/base_pose and /tf'),
+    'record': NodeParameter(True, 'record the whole graph into bag_dir'),
+    'max_bag_duration': NodeParameter(
+        float(DEFAULT_MAX_BAG_DURATION), 'split the bag into a new file after this long [s] '
+        'of recording (0 = never)', False, (0.0, MAX_BAG_DURATION_LIMIT)),
+    'max_bag_size': NodeParameter(
+        DEFAULT_MAX_BAG_SIZE, 'split the bag into a new file at this size [bytes] (0 = never)',
+        False, (0, MAX_BAG_SIZE_LIMIT)),
+    'bag_dir': NodeParameter('bags/biped_sim', 'bag directory (a new sibling if it exists)'),
+    'report_topic': NodeParameter('gait_server/report', 'gait report (transient local) to '
+                                                        'store as bag metadata'),
+    'robot': NodeParameter('paper', "robot model: 'paper', a name in config/robots/ or a "
+                                    'YAML path'),
+    'engine': NodeParameter('paper', "dynamics engine: 'paper' (the Appendix model, A1-A3) "
+                                     "or 'mujoco' (biped_gait.mujoco_engine, same robot file "
+                                     'and controller)', choices=ENGINES),
+    **BIPED_SIM_THRESHOLDS,
+}
 
 
 class MessageTemplate:
@@ -513,11 +538,8 @@ class BipedSim(Node):
         super().__init__('biped_sim', **kwargs)
         self._declaring = True
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        for name, (default, text, dynamic) in PARAMETERS.items():
-            numeric = isinstance(default, float)
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=text + ('' if dynamic else ' (read-only: set at launch)'),
-                read_only=not dynamic, dynamic_typing=numeric))
+        for name, spec in PARAMETERS.items():
+            self.declare_parameter(name, spec.default, spec.descriptor())
         self._declaring = False
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
         self._p = p
@@ -539,6 +561,7 @@ class BipedSim(Node):
         self._reports = 0
         self._first_tick: Optional[int] = None
         self._rtf: Optional[float] = None
+        self._health = SimulationHealth()           # /diagnostics: from the events
 
         self._pubs = {
             'joint_states': self.create_publisher(JointState, 'joint_states', _STATE),
@@ -589,6 +612,7 @@ class BipedSim(Node):
                                  _LATCHED)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._finished = False
+        self._start_diagnostics()
         self._thread = threading.Thread(target=self._receive, name='biped_sim_publish',
                                         daemon=True)
         self._thread.start()
@@ -607,31 +631,10 @@ class BipedSim(Node):
             if param.name not in PARAMETERS:
                 return SetParametersResult(successful=False,
                                            reason=f'{param.name}: unknown parameter')
-            default = PARAMETERS[param.name][0]
-            value = param.value
-            if isinstance(default, float):
-                if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                        or not math.isfinite(value):
-                    return SetParametersResult(
-                        successful=False, reason=f'{param.name}: {value!r} is not a finite number')
-                if param.name in _POSITIVE and not value > 0:
-                    return SetParametersResult(successful=False,
-                                               reason=f'{param.name}: {value} must be > 0')
-                if param.name in _NON_NEGATIVE and value < 0:
-                    return SetParametersResult(successful=False,
-                                               reason=f'{param.name}: {value} must be >= 0')
-            elif type(value) is not type(default):
-                return SetParametersResult(
-                    successful=False,
-                    reason=f'{param.name}: {value!r} is not a {type(default).__name__}')
-            elif isinstance(default, int) and not isinstance(default, bool) and value < 0:
-                return SetParametersResult(successful=False,
-                                           reason=f'{param.name}: {value} must be >= 0')
-            elif param.name == 'engine' and value not in ENGINES:
-                return SetParametersResult(
-                    successful=False,
-                    reason=f'engine: {value!r} is not one of {", ".join(ENGINES)}')
-            changes[param.name] = value
+            reason = PARAMETERS[param.name].check(param.name, param.value)
+            if reason is not None:
+                return SetParametersResult(successful=False, reason=reason)
+            changes[param.name] = param.value
         if self._declaring:
             return SetParametersResult(successful=True)
         self._p.update(changes)
@@ -660,8 +663,10 @@ class BipedSim(Node):
         own = ['/tf', '/clock'] + [pub.topic_name for pub in self._pubs.values()]
         # Log times on simulated time: the newest tick's (the node's own /clock).
         clock = (lambda: self._now_ns) if self._sim_time else None
-        self._recorder = GraphRecorder(self, self._writer, exclude=own,
-                                       stats_topic='~/recorder_stats', clock=clock)
+        self._recorder = GraphRecorder(
+            self, self._writer, exclude=own, clock=clock,
+            dropped_warn=int(self._p['diagnostics.dropped_warn']),
+            dropped_error=int(self._p['diagnostics.dropped_error']))
 
     def _on_description(self, msg: String) -> None:
         self._attach('biped.urdf', msg.data.encode('utf-8'), 'application/xml')
@@ -736,6 +741,7 @@ class BipedSim(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
         self._send(ResetRequest())
+        self._health.reset()
         response.success = True
         response.message = 'restarting from the current setpoint at the next tick'
         return response
@@ -750,6 +756,7 @@ class BipedSim(Node):
             except (EOFError, OSError):
                 if not self._finished:
                     self._log('error', 'the simulation process ended')
+                    self._health.failed('ended unexpectedly')
                 return
             try:
                 if isinstance(message, TickReport):
@@ -767,6 +774,7 @@ class BipedSim(Node):
                     return
                 elif isinstance(message, Failure):
                     self._log('error', f'simulation process failed:\n{message.text}')
+                    self._health.failed(message.text.strip().splitlines()[-1])
                     return
             except Exception as err:        # noqa: B902 -- e.g. the context shut down
                 if self.context.ok() and not failed:
@@ -854,6 +862,7 @@ class BipedSim(Node):
 
     def _publish_events(self, report: EventReport) -> None:
         """~/events (into the bag too) and one log line per event."""
+        self._health.update(report.events)
         msg = self._events_message(report.events, report.stamp_ns, report.time)
         self._pubs['events'].publish(msg)
         if self._recorder is not None:
@@ -952,6 +961,37 @@ class BipedSim(Node):
                 level=LEVELS[event.kind], name=f'biped_sim: {event.kind.value}',
                 message=event.message, hardware_id=self.robot.name, values=values))
         return msg
+
+    # -- /diagnostics -----------------------------------------------------------------
+    def _start_diagnostics(self) -> None:
+        """``/diagnostics`` every :data:`diagnostics.PERIOD` s of wall time (steady clock)."""
+        self._pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(diagnostics.PERIOD, self._publish_diagnostics,
+                          clock=RosClock(clock_type=ClockType.STEADY_TIME))
+
+    def diagnostic_statuses(self) -> List[DiagnosticStatus]:
+        """The node's statuses now: real-time factor, simulation, recorder (if recording)."""
+        robot = self.robot.name
+        out = [diagnostics.real_time_factor_status(
+                   'biped_sim: real-time factor', robot, self._rtf,
+                   float(self._p['real_time_factor']),
+                   float(self._p['diagnostics.min_real_time_fraction'])),
+               self._health.status(
+                   'biped_sim: simulation', robot, self._now_ns * 1e-9,
+                   self._first_tick is not None,
+                   {'setpoint_messages': self._received,
+                    'clock': 'sim' if self._sim_time else 'wall'})]
+        if self._recorder is not None:
+            out.append(self._recorder.health('biped_sim: recorder', robot))
+        return out
+
+    def _publish_diagnostics(self) -> None:
+        if self._finished:
+            return
+        # Stamped with the node's clock: simulated time (the newest tick) or the wall clock.
+        stamp = self._now_ns if self._sim_time else self.get_clock().now().nanoseconds
+        self._pub_diagnostics.publish(diagnostics.diagnostic_array(
+            stamp, self.diagnostic_statuses()))
 
     # -- shutdown --------------------------------------------------------------------
     def finish(self) -> None:

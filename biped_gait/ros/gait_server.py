@@ -27,7 +27,9 @@ controller always has a fresh target; start walks on from that posture.
 Topics: ``~/gait`` (one cycle, transient local), ``joint_trajectory`` (every tick:
 setpoint plus ``horizon`` look-ahead points), ``~/zmp`` and ``~/com``
 (PointStamped, every tick), ``~/report`` (transient local), ``/robot_description``
-(transient local), ``~/markers`` (~30 Hz), ``~/stream_stats`` (1 Hz).
+(transient local), ``~/markers`` (~30 Hz), ``~/stream_stats`` (1 Hz), ``/diagnostics``
+(1 Hz of wall time: stream and gait health, :mod:`biped_gait.ros.diagnostics`, thresholds
+``diagnostics.*`` read-only).
 
 Time: with ``use_sim_time`` true the stream follows ``/clock`` (the simulator owns
 time, :mod:`biped_gait.sim_runtime`): tick 0 is the first clock received once
@@ -58,13 +60,14 @@ import threading
 import time
 from typing import Any, Deque, Dict, List, Mapping, Optional, Tuple
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rcl_interfaces.srv import SetParametersAtomically
 import rclpy
+from rclpy.clock import Clock as RclpyClock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
@@ -83,7 +86,7 @@ from biped_gait.parameters import (AUTO, default_parameters, GaitParameters,
                                    PARAMETER_SPECS)
 from biped_gait.resources import urdf_path
 from biped_gait.robot import load_robot, RobotModel
-from biped_gait.ros import conversions
+from biped_gait.ros import conversions, diagnostics
 from biped_gait.stream import GaitStream, PreparedGait, Setpoints, stamp_ns, stick_figure
 from biped_gait.synthesis import SynthesisResult, synthesize
 
@@ -120,7 +123,8 @@ STATS_WINDOW = 1000
 DEFAULT_REALTIME_PRIORITY = 50
 
 NODE_PARAMETERS = ('control_rate', 'horizon', 'frame_id', 'autostart', 'robot',
-                   'realtime_priority', *conversions.STREAM_PARAMETERS)
+                   'realtime_priority', *conversions.STREAM_PARAMETERS,
+                   *diagnostics.GAIT_SERVER_THRESHOLDS)
 
 _CLOCK = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -268,6 +272,7 @@ class GaitServer(Node):
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
         self.create_timer(1.0, self._publish_stats)
+        self._start_diagnostics()
         if self._sim_time:
             self.create_subscription(Clock, '/clock', self._on_clock, _CLOCK)
         self._produce()
@@ -511,6 +516,7 @@ class GaitServer(Node):
         self._pub_report.publish(conversions.report_array(
             self.get_clock().now().nanoseconds, result.report.as_dict(), params.as_dict(),
             stream, self._robot.name))
+        self._gait_health = (result.report.as_dict(), params.friction_coefficient)
 
     # -- stream -------------------------------------------------------------------
     def _produce(self) -> '_Chunk':
@@ -560,6 +566,7 @@ class GaitServer(Node):
     def _on_clock(self, msg: Clock) -> None:
         """Newest simulated time; wakes the stream thread. A jump back is flagged."""
         ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        self._clock_wall = time.monotonic()         # /diagnostics: the age of /clock
         with self._clock_cond:
             if self._clock_ns is not None and ns < self._clock_ns:
                 self._clock_back = True
@@ -715,6 +722,47 @@ class GaitServer(Node):
               0 if stats['late_ticks'] == 0 else 1,
               f'{stats["ticks_published"]} ticks, {stats["late_ticks"]} late',
               self._robot.name, stats)]))
+
+    # -- /diagnostics -------------------------------------------------------------
+    def _start_diagnostics(self) -> None:
+        """Declare the thresholds; ``/diagnostics`` every PERIOD s of wall time.
+
+        A steady-clock timer: on simulated time the node clock can stand still.
+        """
+        self._thresholds = {name: self.declare_parameter(name, spec.default,
+                                                         spec.descriptor()).value
+                            for name, spec in diagnostics.GAIT_SERVER_THRESHOLDS.items()}
+        for name, spec in diagnostics.GAIT_SERVER_THRESHOLDS.items():
+            reason = spec.check(name, self._thresholds[name])
+            if reason is not None:              # an integer for a double, out of range
+                raise InvalidParameterValueException(name, self._thresholds[name], reason)
+        self._clock_wall: Optional[float] = None
+        self._last_report = (time.monotonic(), 0, 0)    # (wall [s], ticks, late ticks)
+        self._pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(diagnostics.PERIOD, self._publish_diagnostics,
+                          clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
+
+    def diagnostic_statuses(self) -> List[DiagnosticStatus]:
+        """The node's statuses now: the stream and the gait (levels: diagnostics module)."""
+        stats = self.stream_statistics()
+        now = time.monotonic()
+        then, ticks, late = self._last_report
+        self._last_report = (now, int(stats['ticks_published']), int(stats['late_ticks']))
+        clock_wall = self._clock_wall
+        report, mu = self._gait_health
+        return [diagnostics.stream_status(
+                    'gait_server: stream', self._robot.name, stats, sim_time=self._sim_time,
+                    clock_age=None if clock_wall is None else now - clock_wall,
+                    late_in_period=int(stats['late_ticks']) - late,
+                    ticks_in_period=int(stats['ticks_published']) - ticks,
+                    period=now - then, thresholds=self._thresholds),
+                diagnostics.gait_status(
+                    'gait_server: gait', self._robot.name, report, mu,
+                    float(self._thresholds['diagnostics.min_stability_margin']))]
+
+    def _publish_diagnostics(self) -> None:
+        self._pub_diagnostics.publish(diagnostics.diagnostic_array(
+            self.get_clock().now().nanoseconds, self.diagnostic_statuses()))
 
     def destroy_node(self) -> None:
         """Stop the stream thread, then destroy the node."""

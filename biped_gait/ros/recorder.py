@@ -60,6 +60,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from biped_gait.bag.writer import (BagWriter, Compression, DEFAULT_MAX_BAG_DURATION,
                                    DEFAULT_MAX_BAG_SIZE, QosProfiles)
 from biped_gait.exceptions import BagError
+from biped_gait.ros.diagnostics import recorder_status
 
 #: Minimum history depth of the recording subscriptions: the headroom [messages] a
 #: topic has while the executor is busy (keep_last drops the oldest beyond it).
@@ -228,6 +229,8 @@ class GraphRecorder:
         clock: the receive time [ns] of recorded messages (their log time in the bag);
             default: the node's clock, ``node.get_clock().now().nanoseconds``, which
             follows ``/clock`` when ``use_sim_time`` is true.
+        dropped_warn: the bag's status is WARN above this many dropped messages.
+        dropped_error: ... and ERROR above this many (None: never; a write error is).
 
     Raises:
         ValueError: an invalid pattern or period.
@@ -238,7 +241,8 @@ class GraphRecorder:
                  exclude: Sequence[str] = (), discovery_period: float = 0.5,
                  queue_size: int = DEFAULT_QUEUE_SIZE, depth: int = DEFAULT_DEPTH,
                  stats_topic: Optional[str] = None, stats_period: float = 1.0,
-                 clock: Optional[Callable[[], int]] = None) -> None:
+                 clock: Optional[Callable[[], int]] = None, dropped_warn: int = 0,
+                 dropped_error: Optional[int] = None) -> None:
         if not discovery_period > 0:
             raise ValueError(f'{discovery_period=} must be > 0 s')
         if queue_size < 1:
@@ -247,6 +251,8 @@ class GraphRecorder:
             raise ValueError(f'{depth=} must be >= 1')
         self.node = node
         self.writer = writer
+        self.dropped_warn = int(dropped_warn)
+        self.dropped_error = None if dropped_error is None else int(dropped_error)
         if clock is None:
             node_clock = node.get_clock()
 
@@ -476,24 +482,33 @@ class GraphRecorder:
         out.update(received=str(received), written=str(written), dropped=str(dropped))
         return out
 
+    def health(self, name: str = 'recorder: bag', hardware_id: Optional[str] = None
+               ) -> DiagnosticStatus:
+        """The totals as one status, levelled by ``dropped_warn`` / ``dropped_error``.
+
+        Args:
+            name: the status name.
+            hardware_id: default: the bag's path.
+
+        Returns:
+            ERROR after a write error or above ``dropped_error`` dropped messages, WARN
+            above ``dropped_warn``, else OK; values: received, written, dropped (also
+            per topic that dropped any), bag, topics, queue.
+        """
+        stats = list(self.stats.items())
+        totals = _totals([s for _, s in stats])
+        path = str(self.writer.path)
+        return recorder_status(
+            name, path if hardware_id is None else hardware_id, totals.snapshot(),
+            {topic: s.dropped for topic, s in stats if s.dropped}, self.dropped_warn,
+            self.dropped_error, '' if self._write_error is None else str(self._write_error),
+            {'bag': path, 'topics': len(stats), 'queue': self._queue.qsize()})
+
     def diagnostics(self) -> DiagnosticArray:
-        """The counters as a DiagnosticArray: one status for the bag, one per topic."""
+        """The counters as a DiagnosticArray: :meth:`health` of the bag, one status per topic."""
         array = DiagnosticArray()
         array.header.stamp = self.node.get_clock().now().to_msg()
-        totals = _totals(list(self.stats.values()))
-        if self._write_error is not None:
-            level, message = DiagnosticStatus.ERROR, str(self._write_error)
-        elif totals.dropped:
-            level, message = DiagnosticStatus.WARN, f'{totals.dropped} messages dropped'
-        else:
-            level, message = DiagnosticStatus.OK, 'recording'
-        array.status.append(DiagnosticStatus(
-            level=level, name='recorder: bag', message=message,
-            hardware_id=str(self.writer.path),
-            values=[KeyValue(key='bag', value=str(self.writer.path)),
-                    KeyValue(key='topics', value=str(len(self.stats))),
-                    KeyValue(key='queue', value=str(self._queue.qsize())),
-                    *_counter_values(totals)]))
+        array.status.append(self.health())
         for topic, stats in sorted(self.stats.items()):
             array.status.append(DiagnosticStatus(
                 level=DiagnosticStatus.WARN if stats.dropped else DiagnosticStatus.OK,
