@@ -425,6 +425,20 @@ def test_a_clock_that_stops_while_streaming_warns_on_the_stream(scenario) -> Non
     assert int(values['ticks_published']) > 0
 
 
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_lateness_above_the_threshold_warns_on_a_wall_clock_stream(scenario) -> None:
+    """use_sim_time false, diagnostics.max_lateness 0: any lateness at all is a WARN."""
+    procs, listener = scenario(4)
+    procs.gait_server('-p', 'use_sim_time:=false', '-p', 'diagnostics.max_lateness:=0.0',
+                      '-p', 'realtime_priority:=0')
+    status = listener.wait_for('gait_server: stream', WARN, procs, 'p99 lateness')
+    values = _values(status)
+    assert values['clock'] == 'wall' and float(values['lateness_limit_s']) == 0.0
+    assert float(values['lateness_p99_s']) > 0 and int(values['ticks_published']) > 0
+
+
 # -- the recorder's thresholds (in-process: a blocked writer drops deterministically) -------
 class _BlockedWriter(BagWriter):
     """A BagWriter whose write() waits until ``release`` is set (a stuck disk)."""
