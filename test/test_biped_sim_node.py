@@ -331,7 +331,8 @@ def test_walks_the_live_stream_and_records_it(procs, tmp_path: Path) -> None:
         'a /joint_states tick is missing or repeated'
     stream = np.array(stream)
     assert np.array_equal(np.diff(stream), np.full(len(stream) - 1, TICK_NS))
-    assert set(stamps[stamps <= clock[-1]]) <= set(clock) and clock[0] == 0
+    # (The test's node may join after the first ticks: the bag, below, has them all.)
+    assert set(stamps[stamps <= clock[-1]]) <= set(clock)
     assert set(stream) <= set(range(0, int(stream[-1]) + 1, TICK_NS))
     kinds = [v['kind'] for v in events]
     assert 'fall' not in kinds and 'slip' not in kinds, events
