@@ -9,24 +9,15 @@ import json
 import sys
 from typing import List, Optional
 
+from biped_gait.command_line import add_parameter_arguments, parameters_from_args
+from biped_gait.controller import ControllerGains
 from biped_gait.exceptions import BipedGaitError
-from biped_gait.parameters import (default_parameters, GaitParameters, PARAMETER_SPECS,
-                                   parse_value, read_parameter_file)
+from biped_gait.figures import write_figures
+from biped_gait.parameters import PARAMETER_SPECS
 from biped_gait.robot import load_robot
+from biped_gait.stability import analyse
+from biped_gait.sweep import add_sweep_parser
 from biped_gait.synthesis import GaitReport, synthesize
-
-
-def _parameters(args: argparse.Namespace) -> GaitParameters:
-    params = default_parameters()
-    if args.params_file:
-        params = GaitParameters.from_mapping(read_parameter_file(args.params_file), params)
-    changes = {}
-    for item in args.set or []:
-        name, sep, value = item.partition('=')
-        if not sep:
-            raise argparse.ArgumentTypeError(f'--set expects NAME=VALUE, got {item!r}')
-        changes[name.strip()] = parse_value(name.strip(), value)
-    return GaitParameters.from_mapping(changes, params)
 
 
 def format_report(report: GaitReport) -> str:
@@ -64,7 +55,7 @@ def format_report(report: GaitReport) -> str:
 
 
 def _cmd_synthesize(args: argparse.Namespace) -> int:
-    result = synthesize(_parameters(args), load_robot(args.robot))
+    result = synthesize(parameters_from_args(args), load_robot(args.robot))
     if args.json:
         print(json.dumps(result.report.as_dict(), indent=2))
     else:
@@ -73,17 +64,14 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
 
 
 def _cmd_figures(args: argparse.Namespace) -> int:
-    from biped_gait.figures import write_figures
-    result = synthesize(_parameters(args), load_robot(args.robot))
+    result = synthesize(parameters_from_args(args), load_robot(args.robot))
     for path in write_figures(result.gait, args.out):
         print(path)
     return 0
 
 
 def _cmd_stability(args: argparse.Namespace) -> int:
-    from biped_gait.controller import ControllerGains
-    from biped_gait.stability import analyse
-    result = synthesize(_parameters(args), load_robot(args.robot))
+    result = synthesize(parameters_from_args(args), load_robot(args.robot))
     r = analyse(result.gait, ControllerGains(kp=args.kp, kd=args.kd))
     out = {'stable': bool(r.stable), 'spectral_radius': r.spectral_radius,
            'eigenvalue_moduli': [float(abs(v)) for v in r.eigenvalues],
@@ -108,29 +96,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='biped-gait', description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', required=True)
 
-    def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument('--params-file', help='ROS 2 params file (gait_server: ros__parameters)')
-        p.add_argument('--set', action='append', metavar='NAME=VALUE',
-                       help='override one parameter (repeatable); names: '
-                       + ', '.join(PARAMETER_SPECS))
-        p.add_argument('--robot', default=None, help="robot name or YAML path (default 'paper')")
-
     p_syn = sub.add_parser('synthesize', help='synthesise a gait and print its report')
-    common(p_syn)
+    add_parameter_arguments(p_syn)
     p_syn.add_argument('--json', action='store_true', help='print one JSON object')
     p_syn.set_defaults(func=_cmd_synthesize)
     p_fig = sub.add_parser('figures', help="write the paper's figures 3-6 and more as PNG")
-    common(p_fig)
+    add_parameter_arguments(p_fig)
     p_fig.add_argument('--out', default='figures', help='output directory')
     p_fig.set_defaults(func=_cmd_figures)
     p_stab = sub.add_parser('stability', help='Poincare return map of the simulated '
                             'closed loop: fixed point and eigenvalues (|lambda| < 1: stable)')
-    common(p_stab)
+    add_parameter_arguments(p_stab)
     p_stab.add_argument('--kp', type=float, default=2500.0, help='PD gain [1/s^2]')
     p_stab.add_argument('--kd', type=float, default=100.0, help='PD gain [1/s]')
     p_stab.add_argument('--json', action='store_true', help='print one JSON object')
     p_stab.set_defaults(func=_cmd_stability)
-    from biped_gait.sweep import add_sweep_parser      # here: sweep imports this module
     add_sweep_parser(sub)
     return parser
 

@@ -41,7 +41,7 @@ import numpy as np
 
 from biped_gait.arrays import readonly
 from biped_gait.dynamics import Dynamics
-from biped_gait.fast import kernels, model_vector
+from biped_gait.jit import kernels, model_vector
 from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions,
                                SINGLE_SUPPORT_INVERSE, SupportLeg)
 from biped_gait.kinematics import swing_tip_jacobian
@@ -169,7 +169,7 @@ class TrackingController:
         robot: the robot model (D, H, G of (A1)).
         gains: gains and torque limits.
         fast: None = the compiled kernel when available, True = required, False =
-            the numpy reference (:func:`biped_gait.fast.kernels`).
+            the numpy reference (:func:`biped_gait.jit.kernels`).
     """
 
     def __init__(self, robot: RobotModel, gains: ControllerGains = ControllerGains(),
@@ -314,7 +314,7 @@ class SetpointTrack:
         efforts: (N, 6) [N m], or None (the model computes the feedforward).
         hold_time_constant: T [s] of the hold after the last point.
         fast: interpolate in the compiled kernel (None: when numba is available,
-            False: the numpy code, see :func:`biped_gait.fast.kernels`).
+            False: the numpy code, see :func:`biped_gait.jit.kernels`).
     """
 
     def __init__(self, times: Optional[np.ndarray] = None,

@@ -1,100 +1,30 @@
-"""Switch between the compiled fast paths (numba) and the numpy reference.
+"""Compile the fast paths now: ``python -m biped_gait.fast``.
 
-The paper engine, its controller and the synthesis have two implementations of
-their inner loops: the numpy reference (the readable one, and the tests' oracle)
-and compiled kernels (:mod:`biped_gait.sim_kernels`,
-:mod:`biped_gait.synthesis_kernels`) that need numba. The kernels are used when
-numba imports, unless the environment variable ``BIPED_GAIT_JIT`` is ``0``
-(``false``, ``no``, ``off``). The first use compiles them (tens of seconds) and
-caches the machine code in ``__pycache__`` (numba's ``cache=True``), so later
-processes load it in well under a second.
+Runs one synthesis and a short simulated walk with the compiled kernels, which
+compiles them (or loads them from numba's cache in ``__pycache__``). For a CI step
+or a service start: the first use otherwise pays the compilation (tens of seconds
+on a cold cache) wherever it happens. The switch between the kernels and the
+numpy reference is :mod:`biped_gait.jit`.
 """
 
-import importlib
-import os
-from types import ModuleType
-from typing import Dict, Optional
+import time
 
-import numpy as np
-
-from biped_gait.arrays import readonly
-from biped_gait.robot import RobotModel
-
-_OFF = ('0', 'false', 'no', 'off')
-_LOADED: Dict[str, Optional[ModuleType]] = {}
-
-
-def enabled() -> bool:
-    """Whether the environment allows the compiled paths (``BIPED_GAIT_JIT``)."""
-    return os.environ.get('BIPED_GAIT_JIT', '1').strip().lower() not in _OFF
-
-
-def _load(name: str) -> Optional[ModuleType]:
-    if name not in _LOADED:
-        module = None
-        if enabled():
-            try:
-                module = importlib.import_module(f'biped_gait.{name}')
-            except ImportError:          # numba missing (or broken): the numpy reference runs
-                module = None
-        _LOADED[name] = module
-    return _LOADED[name]
-
-
-def kernels(fast: Optional[bool] = None) -> Optional[ModuleType]:
-    """The simulator kernels module, or None for the numpy reference.
-
-    Args:
-        fast: None: the kernels if available; True: the kernels (error if
-            unavailable); False: None.
-
-    Raises:
-        RuntimeError: ``fast`` is True but numba is not installed or disabled.
-    """
-    return _resolve('sim_kernels', fast)
-
-
-def synthesis_kernels(fast: Optional[bool] = None) -> Optional[ModuleType]:
-    """The synthesis kernels module, or None (as :func:`kernels`)."""
-    return _resolve('synthesis_kernels', fast)
-
-
-def _resolve(name: str, fast: Optional[bool]) -> Optional[ModuleType]:
-    if fast is False:
-        return None
-    module = _load(name)
-    if fast and module is None:
-        raise RuntimeError(f'fast=True needs numba (pip install numba) and BIPED_GAIT_JIT '
-                           f'not set to 0 (it is {os.environ.get("BIPED_GAIT_JIT")!r})')
-    return module
-
-
-def model_vector(robot: RobotModel) -> np.ndarray:
-    """The packed robot constants of the simulator kernels (layout in :mod:`sim_kernels`)."""
-    k = robot.com_coefficients()
-    m = k.T @ np.diag(robot.mass) @ k
-    m = 0.5 * (m + m.T)
-    w = robot.mass @ k
-    out = np.concatenate([m.ravel(), robot.inertia, robot.gravity * w, w,
-                          robot.tip_coefficients(), [robot.total_mass * robot.gravity],
-                          robot.length[:2]])
-    return readonly(out, copy=False)
+from biped_gait.controller import SetpointTrack
+from biped_gait.jit import kernels, synthesis_kernels
+from biped_gait.parameters import default_parameters
+from biped_gait.simulator import HybridSimulator
+from biped_gait.synthesis import synthesize
 
 
 def warm_up() -> float:
     """Compile (or load from the cache) every kernel now; returns the time taken [s].
 
-    For a CI step or a service start: the first use otherwise pays the compilation
-    (tens of seconds on a cold cache) wherever it happens.
+    Without numba (or with ``BIPED_GAIT_JIT=0``) there is nothing to compile and it
+    returns at once.
     """
-    import time
     start = time.perf_counter()
     if kernels() is None or synthesis_kernels() is None:
         return time.perf_counter() - start
-    from biped_gait.controller import SetpointTrack
-    from biped_gait.parameters import default_parameters
-    from biped_gait.simulator import HybridSimulator
-    from biped_gait.synthesis import synthesize
     gait = synthesize(default_parameters()).gait
     track = SetpointTrack.from_gait(gait, 0.75, rate=500.0)
     sim = HybridSimulator(gait.robot)

@@ -7,19 +7,28 @@ over a cycle. World frame x forward, y up [m]; times [s].
 """
 
 from pathlib import Path
+from types import ModuleType
 from typing import List, Union
 
-import matplotlib
 import numpy as np
 
 from biped_gait.gait import evaluate_step, Gait, GaitSamples
 from biped_gait.joints import JOINT_NAMES, Phase
 from biped_gait.kinematics import points
 
-matplotlib.use('Agg')                          # before pyplot: no display needed
-plt = __import__('matplotlib.pyplot', fromlist=['pyplot'])
-
 _RATE = 500.0
+
+
+def pyplot() -> ModuleType:
+    """``matplotlib.pyplot`` on the Agg backend (no display needed), imported on first use.
+
+    matplotlib is imported here, not with this module: it takes a noticeable
+    fraction of a second, which the commands that draw nothing should not pay.
+    """
+    import matplotlib                     # optional heavy dependency: only when drawing
+    matplotlib.use('Agg')                 # before pyplot
+    import matplotlib.pyplot as plt
+    return plt
 
 
 def _shade_double_support(ax, samples: GaitSamples) -> None:
@@ -147,6 +156,7 @@ def write_figures(gait: Gait, out: Union[str, Path]) -> List[Path]:
         'fig6_stick_diagram.png': (1, fig6), 'joint_torques.png': (1, fig_torques),
         'ground_reaction_forces.png': (2, fig_grf),
     }
+    plt = pyplot()
     paths = []
     for name, (panels, draw) in jobs.items():
         fig, axes = plt.subplots(panels, 1, figsize=(8, 4 * panels), squeeze=False)

@@ -16,8 +16,8 @@ import numpy as np
 from biped_gait import inverse_dynamics
 from biped_gait.arrays import readonly
 from biped_gait.dynamics import Dynamics
-from biped_gait.fast import model_vector, synthesis_kernels
 from biped_gait.hip import HipTrajectory
+from biped_gait.jit import model_vector, synthesis_kernels
 from biped_gait.joints import (actuation_matrix, joint_positions, joint_torques_single_support,
                                MIRROR, Phase, SELECTION, SupportLeg)
 from biped_gait.kinematics import com_kinematics, leg_ik, leg_rates

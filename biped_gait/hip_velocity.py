@@ -19,8 +19,8 @@ from typing import Optional, Tuple
 import numpy as np
 
 from biped_gait.exceptions import InfeasibleGaitError
-from biped_gait.fast import synthesis_kernels
 from biped_gait.hip import hermite_cubic
+from biped_gait.jit import synthesis_kernels
 from biped_gait.kinematics import com_kinematics, leg_ik, leg_rates
 from biped_gait.parameters import GaitParameters, PARAMETER_SPECS
 from biped_gait.polynomial import evaluate

@@ -75,10 +75,9 @@ than ``slip_speed``.
 
 from dataclasses import dataclass
 import math
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 from xml.sax.saxutils import quoteattr
 
-import mujoco
 import numpy as np
 
 from biped_gait.arrays import readonly
@@ -207,10 +206,34 @@ def build_mjcf(robot: RobotModel, friction: float = 0.8,
 """
 
 
+#: The ``mujoco`` module once :func:`_load_mujoco` has imported it.
+mujoco: Any = None
+
+
+def _load_mujoco() -> Any:
+    """Import ``mujoco`` on first use (an optional heavy dependency: ~0.2 s, ~20 MB).
+
+    So that importing this module (as :mod:`biped_gait.sim_runtime` does) costs
+    nothing when the paper engine runs.
+
+    Raises:
+        ImportError: mujoco is not installed.
+    """
+    global mujoco
+    if mujoco is None:
+        import mujoco as module            # optional heavy dependency, see above
+        mujoco = module
+    return mujoco
+
+
 def build_model(robot: RobotModel, friction: float = 0.8,
                 config: MujocoConfig = MujocoConfig()) -> 'mujoco.MjModel':
-    """Compiled MuJoCo model of :func:`build_mjcf`."""
-    return mujoco.MjModel.from_xml_string(build_mjcf(robot, friction, config))
+    """Compiled MuJoCo model of :func:`build_mjcf`.
+
+    Raises:
+        ImportError: mujoco is not installed.
+    """
+    return _load_mujoco().MjModel.from_xml_string(build_mjcf(robot, friction, config))
 
 
 class MujocoSimulator:

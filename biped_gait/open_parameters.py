@@ -2,9 +2,11 @@
 
 Rule: over a deterministic grid of candidates, keep the feasible gaits (every
 check of :func:`biped_gait.synthesis.synthesize`, V_h1 and V_h2 optimised for
-each), find the largest double-support margin m*, and among the candidates whose
-margin is within :data:`MARGIN_TOLERANCE` of m* take the one with the lowest
-mechanical cost of transport (the secondary criterion). The grid:
+each: the synthesis passes itself in as the ``score`` of
+:func:`choose_open_parameters`, so this module does not import it), find the
+largest double-support margin m*, and among the candidates whose margin is
+within :data:`MARGIN_TOLERANCE` of m* take the one with the lowest mechanical
+cost of transport (the secondary criterion). The grid:
 
 * H_h in :data:`HEIGHT_FRACTIONS` of the leg reach l1 + l2;
 * the hip travel of a step (S_L/2) split between single support
@@ -19,7 +21,7 @@ syntheses at a reduced validation rate: a few tenths of a second.
 from collections import Counter
 from dataclasses import replace
 import itertools
-from typing import Dict, List, Tuple
+from typing import Callable, Dict, List, Tuple
 
 from biped_gait.exceptions import InfeasibleGaitError, InvalidParameterError
 from biped_gait.parameters import GaitParameters
@@ -62,23 +64,33 @@ def candidates(p: GaitParameters, robot: RobotModel) -> List[Dict[str, float]]:
     return out
 
 
-def choose_open_parameters(p: GaitParameters, robot: RobotModel) -> Dict[str, float]:
+#: What a candidate scores: its parameters -> (DS stability margin [m], mechanical cost
+#: of transport [-]); raises InvalidParameterError when the candidate is infeasible.
+Score = Callable[[GaitParameters], Tuple[float, float]]
+
+
+def choose_open_parameters(p: GaitParameters, robot: RobotModel,
+                           score: Score) -> Dict[str, float]:
     """Values for the 'auto' members of H_h, S_s0, S_D0 by the rule above.
+
+    Args:
+        p: the parameters; the members of :data:`OPEN` that are None are chosen.
+        robot: the robot (its leg reach scales the H_h grid).
+        score: synthesises one candidate (at :data:`SEARCH_RATE`) and returns its
+            (margin, cost of transport), see :data:`Score`.
 
     Raises:
         InfeasibleGaitError: no candidate gives a feasible gait.
     """
-    from biped_gait.synthesis import synthesize
     scored = []
     failures: List[InvalidParameterError] = []
     for values in candidates(p, robot):
         try:
-            trial = replace(p, **values)
-            report = synthesize(trial, robot, rate=SEARCH_RATE).report
+            margin, cost = score(replace(p, **values))
         except InvalidParameterError as err:
             failures.append(err)
             continue
-        scored.append((report.stability_margin, report.cost_of_transport, values))
+        scored.append((margin, cost, values))
     if not scored:
         names = [n for n in OPEN if getattr(p, n) is None]
         common = Counter(err.condition for err in failures).most_common(1)

@@ -53,7 +53,7 @@ Contact changes that repeat without time advancing (more than 8 in a row) raise
 not modelled (the URDF's are generous bounds).
 
 **Two implementations, one behaviour.** The numpy code of this module is the
-reference. With numba installed (:mod:`biped_gait.fast`), the same steps run in
+reference. With numba installed (:mod:`biped_gait.jit`), the same steps run in
 compiled kernels (:mod:`biped_gait.sim_kernels`): the controller, and every
 integrator step on which nothing happens (no event, no change of a slip flag, no
 touchdown crossing or tolerance-rule candidate, no fall) - all the steps of a
@@ -76,7 +76,7 @@ from biped_gait.arrays import readonly
 from biped_gait.controller import ANGLES, ControllerGains, Setpoint, TrackingController
 from biped_gait.dynamics import Dynamics
 from biped_gait.exceptions import SimulationError
-from biped_gait.fast import kernels, model_vector
+from biped_gait.jit import kernels, model_vector
 from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions, SELECTION,
                                stance_ankle_index, SupportLeg, swing_ankle_index)
 from biped_gait.robot import RobotModel

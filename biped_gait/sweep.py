@@ -39,6 +39,7 @@ from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tup
 import numpy as np
 
 from biped_gait.arrays import readonly
+from biped_gait.command_line import add_parameter_arguments, parameters_from_args
 from biped_gait.exceptions import InvalidParameterError, UnknownParameterError
 from biped_gait.parameters import GaitParameters, PARAMETER_SPECS
 from biped_gait.robot import load_robot, RobotModel
@@ -469,10 +470,7 @@ def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
                        help='last value (parameter unit)')
         p.add_argument(f'{axis}_count', metavar=f'{up}_COUNT', type=_count,
                        help='number of values')
-    p.add_argument('--params-file', help='ROS 2 params file (gait_server: ros__parameters)')
-    p.add_argument('--set', action='append', metavar='NAME=VALUE',
-                   help='override one base parameter (repeatable)')
-    p.add_argument('--robot', default=None, help="robot name or YAML path (default 'paper')")
+    add_parameter_arguments(p, 'base parameter')
     p.add_argument('--out', default='sweep', help="output directory (default 'sweep')")
     where = p.add_mutually_exclusive_group()
     where.add_argument('--workers', type=_count, default=1,
@@ -484,11 +482,10 @@ def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from biped_gait.cli import _parameters        # here: cli imports this module
     for name in (args.x_name, args.y_name):
         if name not in PARAMETER_SPECS:
             raise UnknownParameterError(name, list(PARAMETER_SPECS))
-    base = _parameters(args)
+    base = parameters_from_args(args)
     robot = load_robot(args.robot)
     xs = np.linspace(args.x_start, args.x_stop, args.x_count)
     ys = np.linspace(args.y_start, args.y_stop, args.y_count)

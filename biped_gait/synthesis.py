@@ -20,7 +20,7 @@ from biped_gait.gait import evaluate_step, Gait
 from biped_gait.hip import solve_hip
 from biped_gait.hip_velocity import optimise_hip_velocities
 from biped_gait.joints import JOINT_NAMES, joint_positions, MIRROR, Phase, SupportLeg
-from biped_gait.open_parameters import choose_open_parameters, OPEN
+from biped_gait.open_parameters import choose_open_parameters, OPEN, SEARCH_RATE
 from biped_gait.parameters import GaitParameters
 from biped_gait.robot import load_robot, RobotModel
 from biped_gait.swing import solve_swing
@@ -99,6 +99,12 @@ class SynthesisResult:
     report: GaitReport
 
 
+def _score(params: GaitParameters, robot: RobotModel) -> Tuple[float, float]:
+    """(DS stability margin [m], cost of transport) of a candidate of the automatic choice."""
+    report = synthesize(params, robot, rate=SEARCH_RATE).report
+    return report.stability_margin, report.cost_of_transport
+
+
 def synthesize(params: GaitParameters, robot: Optional[RobotModel] = None,
                rate: float = VALIDATION_RATE) -> SynthesisResult:
     """Synthesise and validate the gait for ``params`` (see module docstring).
@@ -112,7 +118,7 @@ def synthesize(params: GaitParameters, robot: Optional[RobotModel] = None,
     if p.hip_height is not None and not p.hip_height < robot.leg_reach:
         check_postures(p, robot)          # names hip_height before any automatic search
     if any(getattr(p, name) is None for name in OPEN):
-        chosen = choose_open_parameters(p, robot)
+        chosen = choose_open_parameters(p, robot, lambda trial: _score(trial, robot))
         p = replace(p, **chosen)
     check_postures(p, robot)
     swing = solve_swing(p.step_length, p.single_support_duration, p.swing_clearance,

@@ -4,21 +4,19 @@ The same equations as the numpy reference (:func:`biped_gait.gait.evaluate_step`
 :class:`biped_gait.hip_velocity.DoubleSupportZmp` and
 :meth:`biped_gait.hip_velocity.MarginSearch.margins`), evaluated sample by sample
 in one pass instead of as a chain of array operations. Import through
-:func:`biped_gait.fast.synthesis_kernels` (numba is optional). Step frame (x
+:func:`biped_gait.jit.synthesis_kernels` (numba is optional). Step frame (x
 forward, y up) [m], times [s], absolute angles [rad]. ``model`` is the packed robot
-of :mod:`biped_gait.sim_kernels`; ``kcom`` the CoM coefficients K (5x5) of
+of :mod:`biped_gait.dynamics_kernels`; ``kcom`` the CoM coefficients K (5x5) of
 :meth:`~biped_gait.robot.RobotModel.com_coefficients`.
 """
 
 from numba import njit
 import numpy as np
 
-from biped_gait.sim_kernels import _inverse, _work, kkt_solve
-
-_JIT = {'cache': True, 'nogil': True, 'error_model': 'numpy'}
+from biped_gait.dynamics_kernels import _inverse, _work, JIT, kkt_solve
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _poly(c, t, derivative):
     """Value of the derivative-th derivative of sum_k c_k t^k (ascending coefficients)."""
     n = len(c)
@@ -31,7 +29,7 @@ def _poly(c, t, derivative):
     return out
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _leg(ax, ay, l1, l2, reach, min_reach):
     """Shank and thigh angles for the hip at (ax, ay) from the tip (eq 24, knee forward).
 
@@ -47,7 +45,7 @@ def _leg(ax, ay, l1, l2, reach, min_reach):
     return shank, thigh, r
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _rates(ths, tht, vx, vy, ax, ay, l1, l2):
     """Angular rates and accelerations of (shank, thigh) (as kinematics.leg_rates)."""
     cs, ss, ct, st = np.cos(ths), np.sin(ths), np.cos(tht), np.sin(tht)
@@ -60,7 +58,7 @@ def _rates(ths, tht, vx, vy, ax, ay, l1, l2):
     return w0, w1, dw0, (l1 * ss * bx + l1 * cs * by) * inv_det
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def step(t, ts, a, b, c, dco, height, half, l1, l2, kcom, mass, inertia, gravity, model,
          ss_inverse, b_double, phase, theta, dtheta, ddtheta, hip, tip, tau, rear, front, zmp,
          com):
@@ -160,7 +158,7 @@ def step(t, ts, a, b, c, dco, height, half, l1, l2, kcom, mass, inertia, gravity
     return -1, 0.0
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def zmp_table(xs, height, half, l1, l2, kcom, mass, inertia, gravity, out):
     """The six functions N0..N2, D0..D2 of DoubleSupportZmp at hip positions xs, into out (6, P).
 
@@ -208,7 +206,7 @@ def zmp_table(xs, height, half, l1, l2, kcom, mass, inertia, gravity, out):
         out[3, n], out[4, n], out[5, n] = gravity * total_mass, d1, d2
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _hermite(x0, v0, x1, v1, duration, out):
     t = duration
     dx = x1 - x0
@@ -218,7 +216,7 @@ def _hermite(x0, v0, x1, v1, duration, out):
     out[3] = (-2 * dx + (v0 + v1) * t) / t ** 3
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _margin(v1, v2, s_single, s_double, half, t_single, t_double, height, reach2, min2,
             t_ds, t_ss, tip_ss, x0, step, x_last, tables, coef, xs, vs, acs):
     """Margin of one candidate (see :func:`margins`): (margin, reachable, DS x min, max)."""
@@ -280,7 +278,7 @@ def _margin(v1, v2, s_single, s_double, half, t_single, t_double, height, reach2
     return best, True, lo, hi
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def margins(v1s, v2s, s_single, s_double, half, t_single, t_double, height, reach2, min2,
             t_ds, t_ss, tip_ss, x0, step, x_last, tables, out, x_range):
     """Double-support margin [m] of each (V_h1, V_h2) candidate into out (MarginSearch.margins).
@@ -309,7 +307,7 @@ def margins(v1s, v2s, s_single, s_double, half, t_single, t_double, height, reac
     x_range[0], x_range[1], x_range[2] = any_ok, lo_all, hi_all
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def refine(start, scale, lower, upper, iterations, s_single, s_double, half, t_single,
            t_double, height, reach2, min2, t_ds, t_ss, tip_ss, x0, step, x_last, tables):
     """Nelder-Mead maximisation of the margin from ``start`` (2,) in the box [lower, upper].

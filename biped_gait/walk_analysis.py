@@ -14,6 +14,7 @@ from typing import Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
+from biped_gait.figures import pyplot
 from biped_gait.joints import JOINT_NAMES
 from biped_gait.robot import RobotModel
 
@@ -263,7 +264,7 @@ def _at(t: np.ndarray, ts: np.ndarray, values: np.ndarray) -> np.ndarray:
 def write_walk_figures(record: WalkRecord, robot: RobotModel, mu: float,
                        out: Union[str, Path]) -> List[Path]:
     """Simulated-vs-planned figures of the whole walk (PNG): joints, torques, ZMP, GRF."""
-    from biped_gait.figures import plt
+    plt = pyplot()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = record.plan_t[0] if len(record.plan_t) else 0.0

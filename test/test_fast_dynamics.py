@@ -15,7 +15,7 @@ import pytest
 from biped_gait.controller import (ControllerGains, Setpoint, SetpointTrack,
                                    TrackingController)
 from biped_gait.dynamics import Dynamics
-from biped_gait.fast import kernels, model_vector
+from biped_gait.jit import kernels, model_vector
 from biped_gait.joints import SupportLeg
 from biped_gait.parameters import default_parameters
 from biped_gait.robot import load_robot

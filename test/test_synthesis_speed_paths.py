@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from biped_gait import hip_velocity
-from biped_gait.fast import synthesis_kernels
 from biped_gait.gait import evaluate_step
 from biped_gait.hip_velocity import (DoubleSupportZmp, MarginSearch, nelder_mead,
                                      optimise_hip_velocities)
+from biped_gait.jit import synthesis_kernels
 from biped_gait.parameters import default_parameters
 from biped_gait.robot import load_robot
 from biped_gait.swing import solve_swing

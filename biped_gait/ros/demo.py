@@ -33,8 +33,12 @@ import time
 from typing import Dict, List, Optional
 
 from biped_gait.exceptions import BipedGaitError
+from biped_gait.figures import write_figures
 from biped_gait.parameters import default_parameters, GaitParameters, read_parameter_file
 from biped_gait.resources import config_path
+from biped_gait.stability import analyse
+from biped_gait.synthesis import synthesize
+from biped_gait.walk_analysis import crop, read_walk, summarize, write_walk_figures
 
 NODES = {'gait_server': 'biped_gait.ros.gait_server', 'biped_sim': 'biped_gait.ros.biped_sim'}
 
@@ -153,7 +157,6 @@ def run(args: argparse.Namespace) -> int:
     values = read_parameter_file(params_file)
     try:
         params = GaitParameters.from_mapping(values, default_parameters())
-        from biped_gait.synthesis import synthesize
         planned = synthesize(params)
     except BipedGaitError as err:
         print(f'[demo] the parameters of {params_file} give no gait: {err}', file=sys.stderr)
@@ -183,6 +186,8 @@ def run(args: argparse.Namespace) -> int:
                               *[arg for extra in args.sim_param for arg in ('-p', extra)]])
     failures: List[str] = []
     clock: Dict[str, float] = {}
+    # rclpy binds the RMW implementation when it is imported: only now, with the
+    # environment above set (not a cycle: walk_driver imports rclpy).
     import rclpy
     from rclpy.parameter import Parameter
     from biped_gait.ros.walk_driver import WalkDriver
@@ -249,8 +254,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _analyse(run_dir: Path, bag_dir: Path, planned, params, args, failures: List[str],
              end: Optional[float]) -> Dict[str, object]:
-    from biped_gait.figures import write_figures
-    from biped_gait.walk_analysis import crop, read_walk, summarize, write_walk_figures
     write_figures(planned.gait, run_dir / 'figures')
     plan = planned.report.as_dict()
     try:
@@ -266,7 +269,6 @@ def _analyse(run_dir: Path, bag_dir: Path, planned, params, args, failures: List
                                             'cost_of_transport')}
     write_walk_figures(record, planned.gait.robot, params.friction_coefficient,
                        run_dir / 'figures')
-    from biped_gait.stability import analyse
     try:
         orbit = analyse(planned.gait)
         summary['orbital_stability'] = {'stable': bool(orbit.stable),
