@@ -87,7 +87,6 @@ from biped_gait.joints import absolute_angles, joint_positions, SELECTION, Suppo
 from biped_gait.robot import RobotModel
 from biped_gait.simulator import (ContactMode, EventKind, SetpointSource, SimEvent,
                                   SimState, SimulatorConfig)
-from biped_gait.urdf import HIP_HALF_WIDTH
 
 #: MuJoCo joint names in qpos/qvel order (all scalar joints).
 MJ_JOINTS = ('base_x', 'base_z', 'base_pitch', 'left_hip', 'left_knee', 'right_hip',
@@ -163,7 +162,7 @@ def build_mjcf(robot: RobotModel, friction: float = 0.8,
     contact = (f'solref="{_n(config.solref[0])} {_n(config.solref[1])}" '
                f'solimp="{" ".join(_n(v) for v in config.solimp)}"')
     legs = []
-    for side, y in (('left', HIP_HALF_WIDTH), ('right', -HIP_HALF_WIDTH)):
+    for side, y in (('left', robot.hip_half_width), ('right', -robot.hip_half_width)):
         legs.append(f"""
       <body name="{side}_thigh" pos="0 {_n(y)} 0">
         <joint name="{side}_hip" type="hinge" axis="0 1 0"/>

@@ -9,6 +9,7 @@ Lower joints: shank -> tip, thigh -> knee, torso -> hip.
 """
 
 from dataclasses import dataclass
+import math
 from pathlib import Path
 from typing import Optional, Union
 
@@ -20,6 +21,10 @@ from biped_gait.exceptions import RobotModelError
 from biped_gait.resources import config_path, share_dir
 
 LINK_NAMES = ('stance_shank', 'stance_thigh', 'torso', 'swing_thigh', 'swing_shank')
+
+#: Lateral distance of each hip from the body's mid-plane [m] when a robot file gives none
+#: (not from the paper: its model is planar).
+DEFAULT_HIP_HALF_WIDTH = 0.09
 
 
 @dataclass(frozen=True)
@@ -33,6 +38,10 @@ class RobotModel:
         inertia: moments of inertia about each link CoM [kg m^2], shape (5,).
         length: link lengths [m], shape (5,).
         com: CoM distance from the link's lower joint [m], shape (5,).
+        hip_half_width: lateral distance of each hip from the mid-plane [m] (> 0; the
+            hips of the URDF and the MuJoCo model sit at y = +/-hip_half_width, and
+            the lateral ZMP of the two tips' normal forces uses it). Not part of the
+            planar dynamics.
     """
 
     name: str
@@ -41,6 +50,7 @@ class RobotModel:
     inertia: np.ndarray
     length: np.ndarray
     com: np.ndarray
+    hip_half_width: float = DEFAULT_HIP_HALF_WIDTH
 
     def __post_init__(self) -> None:
         for field in ('mass', 'inertia', 'length', 'com'):
@@ -56,6 +66,10 @@ class RobotModel:
             raise RobotModelError('com', 'must lie on the link (0 <= com <= length)')
         if not self.gravity > 0:
             raise RobotModelError('gravity', 'must be positive')
+        object.__setattr__(self, 'hip_half_width', float(self.hip_half_width))
+        if not (math.isfinite(self.hip_half_width) and self.hip_half_width > 0):
+            raise RobotModelError('hip_half_width',
+                                  f'must be finite and > 0 m, got {self.hip_half_width}')
 
     # -- geometry -------------------------------------------------------------
     @property
@@ -117,7 +131,8 @@ class RobotModel:
             parts = [data['shank'], data['thigh'], data['torso'], data['thigh'], data['shank']]
             return cls(name=str(data.get('name', path.stem)), gravity=float(data['gravity']),
                        mass=[p['mass'] for p in parts], inertia=[p['inertia'] for p in parts],
-                       length=[p['length'] for p in parts], com=[p['com'] for p in parts])
+                       length=[p['length'] for p in parts], com=[p['com'] for p in parts],
+                       hip_half_width=float(data.get('hip_half_width', DEFAULT_HIP_HALF_WIDTH)))
         except (KeyError, TypeError, ValueError) as err:
             raise RobotModelError(str(err), 'missing or malformed', str(path)) from err
 

@@ -8,8 +8,9 @@ y up, so the paper's y is the URDF's z):
 
 * ``base_link``: at the hip point; carries the torso (the torso extends along +z
   from the hip, its CoM at ``z = +com``).
-* ``left_thigh`` / ``right_thigh``: at the hips, ``y = +/-0.09`` m from
-  ``base_link``; the thigh extends along -z to the knee at ``z = -l_thigh``.
+* ``left_thigh`` / ``right_thigh``: at the hips, ``y = +/-hip_half_width`` m from
+  ``base_link`` (:attr:`~biped_gait.robot.RobotModel.hip_half_width`); the thigh
+  extends along -z to the knee at ``z = -l_thigh``.
 * ``left_shank`` / ``right_shank``: at the knees; the shank extends along -z to
   the point foot at ``z = -l_shank``.
 * ``left_foot`` / ``right_foot``: at the tips (point feet), massless.
@@ -57,10 +58,11 @@ import sys
 from typing import List, Optional, Sequence, Tuple
 from xml.sax.saxutils import escape, quoteattr
 
-from biped_gait.robot import load_robot, RobotModel
+from biped_gait.robot import DEFAULT_HIP_HALF_WIDTH, load_robot, RobotModel
 
-#: Lateral distance of each hip from ``base_link`` [m] (not from the paper: the model is planar).
-HIP_HALF_WIDTH = 0.09
+#: Deprecated: the hip offset is ``RobotModel.hip_half_width``. Kept only while
+#: ``ros/biped_sim.py`` still imports it (its lateral ZMP and ``/tf``).
+HIP_HALF_WIDTH = DEFAULT_HIP_HALF_WIDTH
 
 #: Joint limits [rad] (lower, upper) per joint kind (not from the paper).
 JOINT_LIMITS = {'hip': (-1.6, 1.6), 'knee': (0.0, 2.6), 'ankle': (-1.6, 1.6)}
@@ -134,7 +136,7 @@ def _joint(name: str, parent: str, child: str, xyz: Tuple[float, float, float],
 
 def _leg(side: str, robot: RobotModel) -> List[str]:
     """Links and joints of one leg; ``side`` is 'left' (+y) or 'right' (-y)."""
-    y = HIP_HALF_WIDTH if side == 'left' else -HIP_HALF_WIDTH
+    y = robot.hip_half_width if side == 'left' else -robot.hip_half_width
     thigh_l, thigh_d = float(robot.length[_THIGH]), float(robot.com[_THIGH])
     shank_l, shank_d = float(robot.length[_SHANK]), float(robot.com[_SHANK])
     color = 'leg_left' if side == 'left' else 'leg_right'

@@ -6,6 +6,8 @@
 # normal to the sagittal plane.
 name: paper_five_link
 gravity: 9.81           # m/s^2
+hip_half_width: 0.09    # m, each hip from the mid-plane (not from the paper: the
+                        # model is planar; URDF, MuJoCo model, lateral ZMP)
 torso:
   mass: 14.79           # kg
   inertia: 3.30e-2      # kg m^2

@@ -1,5 +1,6 @@
 """The URDF agrees with the robot model, the joint map and the paper's geometry."""
 
+from dataclasses import replace
 from pathlib import Path
 import xml.etree.ElementTree as ET
 
@@ -7,10 +8,11 @@ import numpy as np
 import pytest
 import yaml
 
+from biped_gait.exceptions import RobotModelError
 from biped_gait.joints import JOINT_NAMES, joint_positions, SupportLeg
 from biped_gait.robot import load_robot, RobotModel, urdf_file
-from biped_gait.urdf import (DEFAULT_HARDWARE_PLUGIN, generate_urdf, HIP_HALF_WIDTH,
-                             JOINT_LIMITS, JOINT_VELOCITY, main)
+from biped_gait.urdf import (DEFAULT_HARDWARE_PLUGIN, generate_urdf, JOINT_LIMITS, JOINT_VELOCITY,
+                             main)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -112,10 +114,10 @@ def test_joint_limits(tree: ET.Element) -> None:
     assert JOINT_LIMITS['knee'] == (0.0, 2.6)
 
 
-def test_tree_structure(tree: ET.Element) -> None:
-    """Each leg is base_link -> thigh -> shank -> foot, hips at y = +/-HIP_HALF_WIDTH."""
+def test_tree_structure(tree: ET.Element, robot: RobotModel) -> None:
+    """Each leg is base_link -> thigh -> shank -> foot, hips at y = +/-hip_half_width."""
     joints = _joints(tree)
-    for side, y in (('left', HIP_HALF_WIDTH), ('right', -HIP_HALF_WIDTH)):
+    for side, y in (('left', robot.hip_half_width), ('right', -robot.hip_half_width)):
         chain = [('hip', 'base_link', 'thigh'), ('knee', 'thigh', 'shank'),
                  ('ankle', 'shank', 'foot')]
         for kind, parent, child in chain:
@@ -204,7 +206,7 @@ def test_pinocchio_feet_at_zero(pin_model, robot: RobotModel) -> None:
     pin, model = pin_model
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
-    for side, y in (('left', HIP_HALF_WIDTH), ('right', -HIP_HALF_WIDTH)):
+    for side, y in (('left', robot.hip_half_width), ('right', -robot.hip_half_width)):
         foot = data.oMf[model.getFrameId(f'{side}_foot')].translation
         np.testing.assert_allclose(foot, [0, y, -(robot.thigh + robot.shank)], atol=1e-12)
 
@@ -233,3 +235,19 @@ def test_pinocchio_matches_paper_geometry(pin_model, robot: RobotModel,
         paper_com = robot.mass @ (robot.com_coefficients() @ e) / robot.total_mass
         np.testing.assert_allclose(com[[0, 2]], paper_com - hip_from_stance_tip, atol=1e-12)
         assert com[1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_hips_follow_the_robot_model(robot: RobotModel) -> None:
+    """The hip joints sit at y = +/-RobotModel.hip_half_width, whatever its value."""
+    wider = replace(robot, hip_half_width=robot.hip_half_width + 0.03)
+    joints = _joints(ET.fromstring(generate_urdf(wider)))
+    for side, y in (('left', wider.hip_half_width), ('right', -wider.hip_half_width)):
+        xyz = _floats(joints[f'{side}_hip'].find('origin').get('xyz'))
+        np.testing.assert_allclose(xyz, [0.0, y, 0.0], atol=1e-9)
+
+
+@pytest.mark.parametrize('value', [0.0, -0.05, float('nan')])
+def test_bad_hip_half_width_is_named(robot: RobotModel, value: float) -> None:
+    """A hip half-width that is not finite and positive is a RobotModelError naming it."""
+    with pytest.raises(RobotModelError, match='hip_half_width'):
+        replace(robot, hip_half_width=value)

@@ -9,6 +9,8 @@
 # assumption of a torque at the stance tip.
 name: rabbit
 gravity: 9.81
+hip_half_width: 0.09    # m, each hip from the mid-plane (not from the paper: the
+                        # model is planar; URDF, MuJoCo model, lateral ZMP)
 torso:
   mass: 12.0
   inertia: 1.33
