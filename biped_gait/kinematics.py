@@ -92,23 +92,52 @@ def leg_rates(th_shank: np.ndarray, th_thigh: np.ndarray, rel_vel: np.ndarray,
     return w, dw
 
 
-def points(theta: np.ndarray, robot: RobotModel,
-           origin: np.ndarray = np.zeros(2)) -> dict:
+def points(theta: np.ndarray, robot: RobotModel, origin: np.ndarray = np.zeros(2),
+           anchor: str = 'stance_tip') -> dict:
     """Forward kinematics of the joints (..., 2) [m] for absolute angles theta (..., 5).
+
+    The one forward kinematics of the links (figures, stream markers, the recorded
+    walk's tips): every point is a chain of ``length[j] e(theta_j)`` from the anchor.
+
+    Args:
+        theta: absolute angles (..., 5) [rad].
+        robot: the link lengths.
+        origin: where the anchor is, (2,) or (..., 2) [m] (x forward, y up).
+        anchor: 'stance_tip' (the step frame's origin) or 'hip' (e.g. the base pose
+            of a recorded walk).
 
     Returns:
         dict with 'stance_tip', 'stance_knee', 'hip', 'head', 'swing_knee', 'swing_tip'.
+
+    Raises:
+        ValueError: an unknown ``anchor``.
     """
     e = unit(theta)
     length = robot.length
-    tip = np.broadcast_to(np.asarray(origin, dtype=float), e.shape[:-2] + (2,))
-    knee = tip + length[0] * e[..., 0, :]
-    hip = knee + length[1] * e[..., 1, :]
+    start = np.broadcast_to(np.asarray(origin, dtype=float), e.shape[:-2] + (2,))
+    if anchor == 'stance_tip':
+        tip = start
+        knee = tip + length[0] * e[..., 0, :]
+        hip = knee + length[1] * e[..., 1, :]
+    elif anchor == 'hip':
+        hip = start
+        knee = hip - length[1] * e[..., 1, :]
+        tip = knee - length[0] * e[..., 0, :]
+    else:
+        raise ValueError(f"anchor must be 'stance_tip' or 'hip', got {anchor!r}")
     head = hip + length[2] * e[..., 2, :]
     swing_knee = hip - length[3] * e[..., 3, :]
     swing_tip = swing_knee - length[4] * e[..., 4, :]
     return {'stance_tip': tip, 'stance_knee': knee, 'hip': hip, 'head': head,
             'swing_knee': swing_knee, 'swing_tip': swing_tip}
+
+
+def hip_position(theta: np.ndarray, robot: RobotModel) -> np.ndarray:
+    """Hip relative to the stance tip (..., 2) [m]: l_1 e(theta_1) + l_2 e(theta_2).
+
+    As :func:`points` but the hip alone, for the simulators' per-tick state.
+    """
+    return robot.length[:2] @ unit(np.asarray(theta)[..., :2])
 
 
 def com_kinematics(theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray,

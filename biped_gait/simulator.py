@@ -79,6 +79,7 @@ from biped_gait.exceptions import SimulationError
 from biped_gait.jit import kernels, model_vector
 from biped_gait.joints import (absolute_angles, actuation_matrix, joint_positions, SELECTION,
                                stance_ankle_index, SupportLeg, swing_ankle_index)
+from biped_gait.kinematics import hip_position
 from biped_gait.robot import RobotModel
 
 #: Relabelling of theta at a leg exchange (1<->5, 2<->4).
@@ -805,7 +806,7 @@ class HybridSimulator:
         th = self.theta
         stance_tip = np.array([self.stance_x, 0.0])
         swing_tip = stance_tip + self._tip_rel(th)
-        hip = stance_tip + self.robot.length[:2] @ np.stack([np.sin(th[:2]), np.cos(th[:2])], 1)
+        hip = stance_tip + hip_position(th, self.robot)
         st_ankle = float(self.torque[stance_ankle_index(self.stance)])
         sw_ankle = float(self.torque[swing_ankle_index(self.stance)])
         if self.mode != ContactMode.DOUBLE:

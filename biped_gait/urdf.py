@@ -55,7 +55,7 @@ are the joint limits above, every state starts at 0.
 
 import argparse
 import sys
-from typing import List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 from xml.sax.saxutils import escape, quoteattr
 
 from biped_gait.robot import DEFAULT_HIP_HALF_WIDTH, load_robot, RobotModel
@@ -134,28 +134,65 @@ def _joint(name: str, parent: str, child: str, xyz: Tuple[float, float, float],
     ]
 
 
+Xyz = Tuple[float, float, float]
+
+
+def joint_origins(robot: RobotModel) -> Dict[str, Tuple[str, str, Xyz]]:
+    """(parent link, child link, origin xyz [m] in the parent) of every joint.
+
+    The one description of the URDF's kinematic tree (ROS axes, see the module
+    docstring), in :data:`~biped_gait.joints.JOINT_NAMES` order: the generator
+    writes it, :func:`link_frames` poses it.
+    """
+    thigh_l, shank_l = float(robot.length[_THIGH]), float(robot.length[_SHANK])
+    out = {}
+    for side, y in (('left', robot.hip_half_width), ('right', -robot.hip_half_width)):
+        out[f'{side}_hip'] = ('base_link', f'{side}_thigh', (0.0, float(y), 0.0))
+        out[f'{side}_knee'] = (f'{side}_thigh', f'{side}_shank', (0.0, 0.0, -thigh_l))
+        out[f'{side}_ankle'] = (f'{side}_shank', f'{side}_foot', (0.0, 0.0, -shank_l))
+    return out
+
+
+def link_frames(robot: RobotModel, frame: str, hip: Sequence[float], pitch: float,
+                positions: Sequence[float]) -> List[Tuple[str, str, Xyz, float]]:
+    """The URDF's link frames at a state, as ``/tf`` publishes them.
+
+    Args:
+        robot: the robot (its joint origins, :func:`joint_origins`).
+        frame: the world frame of ``base_link`` (e.g. 'odom').
+        hip: world hip position (x forward, z up) [m] (the paper's (x, y)).
+        pitch: torso pitch theta_3 [rad] (rotation of base_link about +y).
+        positions: joint positions (6,) [rad], JOINT_NAMES order.
+
+    Returns:
+        (parent, child, translation xyz [m], rotation about +y [rad]) per frame:
+        ``frame -> base_link`` first, then each joint's child link.
+    """
+    out = [(frame, 'base_link', (float(hip[0]), 0.0, float(hip[1])), float(pitch))]
+    for (parent, child, xyz), q in zip(joint_origins(robot).values(), positions):
+        out.append((parent, child, xyz, float(q)))
+    return out
+
+
 def _leg(side: str, robot: RobotModel) -> List[str]:
     """Links and joints of one leg; ``side`` is 'left' (+y) or 'right' (-y)."""
-    y = robot.hip_half_width if side == 'left' else -robot.hip_half_width
+    origins = joint_origins(robot)
     thigh_l, thigh_d = float(robot.length[_THIGH]), float(robot.com[_THIGH])
     shank_l, shank_d = float(robot.length[_SHANK]), float(robot.com[_SHANK])
     color = 'leg_left' if side == 'left' else 'leg_right'
-    lines = _joint(f'{side}_hip', 'base_link', f'{side}_thigh', (0.0, y, 0.0),
-                   JOINT_LIMITS['hip'])
+    lines = _joint(f'{side}_hip', *origins[f'{side}_hip'], JOINT_LIMITS['hip'])
     lines += _link(f'{side}_thigh', [
         *_inertial(robot.mass[_THIGH], robot.inertia[_THIGH], -(thigh_l - thigh_d)),
         *_visual(-thigh_l / 2, f'<cylinder radius="{_num(_LEG_RADIUS)}"'
                  f' length="{_num(thigh_l)}"/>', color),
     ])
-    lines += _joint(f'{side}_knee', f'{side}_thigh', f'{side}_shank', (0.0, 0.0, -thigh_l),
-                    JOINT_LIMITS['knee'])
+    lines += _joint(f'{side}_knee', *origins[f'{side}_knee'], JOINT_LIMITS['knee'])
     lines += _link(f'{side}_shank', [
         *_inertial(robot.mass[_SHANK], robot.inertia[_SHANK], -(shank_l - shank_d)),
         *_visual(-shank_l / 2, f'<cylinder radius="{_num(_LEG_RADIUS)}"'
                  f' length="{_num(shank_l)}"/>', color),
     ])
-    lines += _joint(f'{side}_ankle', f'{side}_shank', f'{side}_foot', (0.0, 0.0, -shank_l),
-                    JOINT_LIMITS['ankle'])
+    lines += _joint(f'{side}_ankle', *origins[f'{side}_ankle'], JOINT_LIMITS['ankle'])
     lines += _link(f'{side}_foot', _visual(
         0.0, f'<sphere radius="{_num(_FOOT_RADIUS)}"/>', 'foot'))
     return lines

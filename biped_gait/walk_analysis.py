@@ -15,7 +15,8 @@ from typing import Dict, List, Optional, Tuple, Union
 import numpy as np
 
 from biped_gait.figures import pyplot
-from biped_gait.joints import JOINT_NAMES
+from biped_gait.joints import absolute_angles, JOINT_NAMES, SupportLeg
+from biped_gait.kinematics import points
 from biped_gait.robot import RobotModel
 
 TOPICS = {
@@ -160,15 +161,14 @@ def crop(record: WalkRecord, end: float) -> WalkRecord:
 
 def tip_positions(base: np.ndarray, q: np.ndarray,
                   robot: RobotModel) -> Tuple[np.ndarray, np.ndarray]:
-    """World (x, z) of the left and right tips from base (x, z, pitch) and joints (N, 6)."""
-    out = []
-    for hip_i, knee_i in ((0, 1), (3, 4)):
-        th_thigh = base[:, 2] + q[:, hip_i]
-        th_shank = th_thigh + q[:, knee_i]
-        x = base[:, 0] - robot.thigh * np.sin(th_thigh) - robot.shank * np.sin(th_shank)
-        z = base[:, 1] - robot.thigh * np.cos(th_thigh) - robot.shank * np.cos(th_shank)
-        out.append(np.stack([x, z], -1))
-    return out[0], out[1]
+    """World (x, z) of the left and right tips from base (x, z, pitch) and joints (N, 6).
+
+    :func:`~biped_gait.kinematics.points` anchored at the hip (the base), with the
+    left leg labelled as the stance leg (the labelling does not move a tip).
+    """
+    theta = absolute_angles(q, base[:, 2], SupportLeg.LEFT)
+    p = points(theta, robot, base[:, :2], anchor='hip')
+    return p['stance_tip'], p['swing_tip']
 
 
 def planned_touchdowns(t: np.ndarray, q: np.ndarray, robot: RobotModel) -> np.ndarray:

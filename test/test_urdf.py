@@ -9,10 +9,11 @@ import pytest
 import yaml
 
 from biped_gait.exceptions import RobotModelError
-from biped_gait.joints import JOINT_NAMES, joint_positions, SupportLeg
+from biped_gait.joints import absolute_angles, JOINT_NAMES, joint_positions, SupportLeg
+from biped_gait.kinematics import points
 from biped_gait.robot import load_robot, RobotModel, urdf_file
 from biped_gait.urdf import (DEFAULT_HARDWARE_PLUGIN, generate_urdf, JOINT_LIMITS, JOINT_VELOCITY,
-                             main)
+                             link_frames, main)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -251,3 +252,20 @@ def test_bad_hip_half_width_is_named(robot: RobotModel, value: float) -> None:
     """A hip half-width that is not finite and positive is a RobotModelError naming it."""
     with pytest.raises(RobotModelError, match='hip_half_width'):
         replace(robot, hip_half_width=value)
+
+
+def test_link_frames_put_the_feet_where_kinematics_does(robot: RobotModel) -> None:
+    """Composing link_frames (the /tf tree) gives the feet of kinematics.points."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        hip, pitch, q = rng.normal(size=2), float(rng.normal(0, 0.3)), rng.normal(0, 0.5, 6)
+        pose = {}
+        for parent, child, xyz, angle in link_frames(robot, 'odom', hip, pitch, q):
+            base, base_angle = pose.get(parent, (np.zeros(2), 0.0))
+            c, s = np.cos(base_angle), np.sin(base_angle)
+            x, z = xyz[0], xyz[2]           # rotation about +y: x' = c x + s z, z' = -s x + c z
+            pose[child] = (base + [c * x + s * z, -s * x + c * z], base_angle + angle)
+        theta = absolute_angles(q, pitch, SupportLeg.LEFT)
+        feet = points(theta, robot, hip, anchor='hip')
+        np.testing.assert_allclose(pose['left_foot'][0], feet['stance_tip'], atol=1e-12)
+        np.testing.assert_allclose(pose['right_foot'][0], feet['swing_tip'], atol=1e-12)
