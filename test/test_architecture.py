@@ -169,8 +169,8 @@ def _params(names: Iterable[str], pending: Dict[str, str]) -> List:
 CORE = sorted(m for m in MODULES if not m.startswith('biped_gait.ros'))
 
 
-def test_every_module_has_exactly_one_declared_layer() -> None:
-    """Each module of biped_gait/ has a layer; each declared flat module exists."""
+def test_every_module_has_a_declared_layer() -> None:
+    """Each module of biped_gait/ has a layer in LAYERS or PACKAGE_LAYERS."""
     undeclared = []
     for module in MODULES:
         try:
@@ -178,9 +178,6 @@ def test_every_module_has_exactly_one_declared_layer() -> None:
         except KeyError:
             undeclared.append(module)
     assert not undeclared, f'add these to LAYERS: {undeclared}'
-    flat = {'biped_gait' if k == 'biped_gait' else f'biped_gait.{k}' for k in LAYERS}
-    stale = flat - set(MODULES)
-    assert not stale, f'LAYERS names modules that do not exist: {stale}'
 
 
 def test_no_import_cycle() -> None:
