@@ -19,7 +19,8 @@ Two clock modes (:class:`ClockMode`):
   send condition has not been met. The wall clock only paces the loop at
   ``real_time_factor`` (:class:`Pacer`; 0 = as fast as possible); a slow host makes
   simulated time run slower, it never jumps. The simulated walk is a function of
-  the stream alone.
+  the stream alone. Ticks leave in :class:`TickBatch` es (``publish_batch`` ticks, at
+  most :data:`BATCH_LATENCY` of wall time, always before a wait for the stream).
 * ``WALL`` (``use_sim_time`` false; a live stream paced by a real-time source): the
   loop runs ``stream_delay`` behind the setpoint times on the wall clock and waits
   for a late stream. Falling behind by more than ``max_lag`` ends the simulation
@@ -60,6 +61,10 @@ RATE_WINDOW = 1.0
 HISTORY = 1.1
 #: A setpoint time must pass the end of the next tick by this much [s] to count.
 _COVER_EPS = 1e-9
+#: SIM mode: ticks are sent to the node in :class:`TickBatch` es of up to
+#: ``publish_batch`` ticks, held at most this long [s] of wall time. A batch is sent
+#: before every wait for the stream, so the lockstep never waits for a held tick.
+BATCH_LATENCY = 0.005
 
 
 class ClockMode(enum.Enum):
@@ -150,6 +155,43 @@ class TickReport:
 
 
 @dataclass(frozen=True)
+class TickBatch:
+    """Consecutive simulated ticks, sent together (SIM mode, see :data:`BATCH_LATENCY`).
+
+    One pickle, one pipe write and one wake-up of the node's publishing thread for
+    several ticks; the node publishes them one by one, in order, as if each came in
+    its own :class:`TickReport`.
+
+    Attributes:
+        ticks: tick indices, consecutive (B,).
+        stamps_ns: ROS time of each state [ns] (B,).
+        times: simulator time of each state [s] (B,).
+        joints: joint positions, velocities, torques (B, 18) (JOINT_NAMES order).
+        snapshots: position in the batch -> (state, setpoint) of the ticks with a full
+            snapshot (see :class:`TickReport`).
+        events: position in the batch -> the tick's events (ticks without none).
+        clock: publish each stamp as ``/clock`` (SIM mode).
+    """
+
+    ticks: List[int]
+    stamps_ns: List[int]
+    times: List[float]
+    joints: np.ndarray
+    snapshots: Dict[int, tuple]
+    events: Dict[int, List[SimEvent]]
+    clock: bool
+
+    def reports(self) -> List[TickReport]:
+        """The batch as one :class:`TickReport` per tick."""
+        out = []
+        for i, tick in enumerate(self.ticks):
+            state, setpoint = self.snapshots.get(i, (None, None))
+            out.append(TickReport(tick, self.stamps_ns[i], self.times[i], self.joints[i],
+                                  state, setpoint, self.events.get(i, []), self.clock))
+        return out
+
+
+@dataclass(frozen=True)
 class EventReport:
     """Events outside a tick (``stamp_ns`` [ns] is the ROS time of simulator ``time``)."""
 
@@ -215,6 +257,7 @@ class RuntimeSettings:
     hold_time_constant: float = 0.05
     resume_blend: float = 0.5
     snapshot_every: int = 1
+    publish_batch: int = 1
     tick_sleep: float = 0.0
     robot: str = 'paper'
     engine: str = 'paper'
@@ -248,6 +291,13 @@ class Pacer:
         self._window_wall = self._anchor_wall
         self._window_tick = 0
         self.reanchors = 0
+
+    def remaining(self, tick: int) -> float:
+        """Wall time [s] until ``tick`` is due (0 when unpaced or due already)."""
+        if self.factor <= 0:
+            return 0.0
+        due = self._anchor_wall + (tick - self._anchor_tick) * self.period / self.factor
+        return max(due - self._now(), 0.0)
 
     def restart(self, tick: int) -> None:
         """Make ``tick`` due now (start, or after a wait for the stream)."""
@@ -316,6 +366,10 @@ class SimulationLoop:
         self.reset_requested = False
         self.permitted = False
         self._clock_sent = 0.0
+        # SIM mode: ticks held for the next TickBatch, and when the first was held.
+        self._batch = max(int(s.publish_batch), 1) if s.clock_mode == ClockMode.SIM else 1
+        self._held: List[tuple] = []
+        self._held_since = 0.0
         self.stats: Dict[str, Any] = {'ticks': 0, 'stream_waits': 0, 'messages': 0,
                                       'pacer_reanchors': 0, 'overrun': False}
 
@@ -368,10 +422,13 @@ class SimulationLoop:
     # -- the loop ---------------------------------------------------------------------
     def run(self) -> None:
         """Simulate until told to stop (or, in WALL mode, until an overrun)."""
-        if self.settings.clock_mode == ClockMode.SIM:
-            self._run_lockstep()
-        else:
-            self._run_wall()
+        try:
+            if self.settings.clock_mode == ClockMode.SIM:
+                self._run_lockstep()
+            else:
+                self._run_wall()
+        finally:
+            self.flush()
 
     def _run_lockstep(self) -> None:
         """SIM mode: the loop is the clock (tick k = k / control_rate)."""
@@ -381,10 +438,14 @@ class SimulationLoop:
             return
         self.pacer.restart(tick)
         self._send_tick(tick, [], force_snapshot=True)     # the initial state, clock
+        self.flush()
         while not self.stop:
             events = self._await_stream(tick)
             if self.stop:
                 break
+            if self._held and (time.monotonic() - self._held_since
+                               + self.pacer.remaining(tick + 1) > BATCH_LATENCY):
+                self.flush()
             self.pacer.wait(tick + 1, self._poll)
             self._poll()
             events += self._step(tick)
@@ -444,6 +505,7 @@ class SimulationLoop:
         if self.lost or self.sim.fallen or self._covered(t_end):
             return events
         self.stats['stream_waits'] += 1
+        self.flush()                        # the clock of every tick, before waiting
         waited = time.monotonic()
         stamp = tick_ns(tick, self.rate)
         while not self.stop:
@@ -548,8 +610,28 @@ class SimulationLoop:
             state = self.sim.snapshot()
             sp = self.source(state.time)
             setpoint = (np.asarray(sp.positions), np.asarray(sp.velocities))
-        self.send(TickReport(tick, stamp, self.sim.time, np.concatenate(self.sim.joint_state()),
-                             state, setpoint, events, sim_clock))
+        joints = np.concatenate(self.sim.joint_state())
+        if self._batch <= 1:
+            self.send(TickReport(tick, stamp, self.sim.time, joints, state, setpoint, events,
+                                 sim_clock))
+            self._clock_sent = time.monotonic()
+            return
+        if not self._held:
+            self._held_since = time.monotonic()
+        self._held.append((tick, stamp, self.sim.time, joints, state, setpoint, events))
+        if len(self._held) >= self._batch:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send the held ticks (SIM mode) as one :class:`TickBatch`."""
+        held, self._held = self._held, []
+        if not held:
+            return
+        ticks, stamps, times, joints, states, setpoints, events = zip(*held)
+        self.send(TickBatch(
+            list(ticks), list(stamps), list(times), np.stack(joints),
+            {i: (state, setpoints[i]) for i, state in enumerate(states) if state is not None},
+            {i: e for i, e in enumerate(events) if e}, True))
         self._clock_sent = time.monotonic()
 
     def _report_rate(self, tick: int) -> None:

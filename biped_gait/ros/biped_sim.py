@@ -29,8 +29,16 @@ The simulation runs in a child process (own interpreter and core: inside the nod
 it would share the GIL with the executor and the recorder's writer thread).
 Setpoints are interpolated at the simulator time with cubic Hermite splines from
 the streamed positions and velocities (:class:`~biped_gait.controller.SetpointTrack`).
-The stream is subscribed raw and decoded with numpy (:class:`TrajectoryDecoder`); the
-node's own messages are pre-serialised (:class:`MessageTemplate`).
+The stream is subscribed raw and its bytes are handed to the child, which decodes them
+with numpy (:class:`StreamInbox`, :class:`TrajectoryDecoder`); the node's own messages
+are pre-serialised (:class:`MessageTemplate`, ``/clock`` by
+:class:`~biped_gait.ros.clock_source.ClockBytes`). On simulated time the child hands
+its ticks over in batches of up to ``publish_batch`` ticks, held at most 5 ms of wall
+time and always sent before the simulation waits for the stream
+(:class:`~biped_gait.sim_runtime.TickBatch`); the node still publishes every tick's
+state and ``/clock``, in order. The node sets its own ROS clock from the ``/clock`` it
+publishes (:class:`~biped_gait.ros.clock_source.DrivenClock`) instead of receiving
+every tick back through rclpy's ``/clock`` subscription.
 
 Stream loss: past the last streamed point the setpoint comes to rest with damping
 (``hold_time_constant``); when no message came for ``stream_timeout`` [s] of wall
@@ -132,14 +140,16 @@ from biped_gait.exceptions import BagError, BipedGaitError
 from biped_gait.joints import JOINT_NAMES
 from biped_gait.robot import load_robot
 from biped_gait.ros import diagnostics
+from biped_gait.ros.clock_source import ClockBytes, DrivenClock
 from biped_gait.ros.diagnostics import BIPED_SIM_THRESHOLDS, SimulationHealth
 from biped_gait.ros.param_specs import NodeParameter
 from biped_gait.ros.recorder import MAX_BAG_DURATION_LIMIT, MAX_BAG_SIZE_LIMIT
 from biped_gait.sim_runtime import (ClockMode, ClockRepeat, EventReport, Failure, FinalStats,
                                     GainsUpdate, LogRecord, RateReport, Ready, ResetRequest,
                                     RuntimeSettings, SimulationLoop, StartPermit, StreamPoints,
-                                    TickReport)
+                                    TickBatch, TickReport)
 from biped_gait.simulator import EventKind, SimEvent, SimState, SimulatorConfig
+from biped_gait.thread_names import name_os_threads
 from biped_gait.urdf import HIP_HALF_WIDTH
 
 #: Simulated time starts at the latest this long [s] after the node (recorder not ready).
@@ -156,7 +166,9 @@ _NS = 1_000_000_000
 _LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-_CLOCK = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+# /clock keeps as much history as the per-tick topics (what the bag records as offered):
+# ticks leave in batches, and a reliable reader stalled for a few ms still gets each one.
+_CLOCK = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # A deep history: in lockstep the gait server sends its lead of ticks in one burst,
 # and a setpoint lost to a shallow history would change the simulated walk.
@@ -236,6 +248,10 @@ PARAMETERS: Dict[str, NodeParameter] = {
     'aux_rate': NodeParameter(
         100.0, 'rate of ~/zmp, ~/ground_reaction/*, ~/base_pose and ~/tracking [Hz]; 0 = '
                'every control tick (joint_states: every tick)', False, (0.0, 10000.0)),
+    'publish_batch': NodeParameter(
+        4, 'use_sim_time true: ticks the simulation process hands to the node at once (at '
+           'most 5 ms of wall time; fewer wake-ups per tick); every tick is still '
+           'published, in order', False, (1, 1000)),
     'frame_id': NodeParameter('odom', 'world frame of ~/zmp, ~/base_pose and /tf'),
     'record': NodeParameter(True, 'record the whole graph into bag_dir'),
     'max_bag_duration': NodeParameter(
@@ -460,14 +476,99 @@ def _stamp(msg: Any, ns: int) -> None:
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), _NS)
 
 
+class StreamMessage:
+    """A streamed ``joint_trajectory`` message as received (raw CDR), for the child process.
+
+    Bytes pickle for the pipe at the cost of a copy, where decoded arrays cost a
+    pickle each; :class:`StreamInbox` decodes them in the simulation process.
+
+    Attributes:
+        data: the serialised JointTrajectory.
+        received: ``time.monotonic()`` when the node received it [s].
+    """
+
+    __slots__ = ('data', 'received')
+
+    def __init__(self, data: bytes, received: float) -> None:
+        self.data = data
+        self.received = received
+
+    def __reduce__(self) -> tuple:
+        return StreamMessage, (self.data, self.received)
+
+
+class StreamInbox:
+    """The simulation process's inbox: :class:`StreamMessage` s come out as StreamPoints.
+
+    Decodes with :class:`TrajectoryDecoder` and orders the joints as JOINT_NAMES; a
+    message that cannot be used is dropped with a warning (one per
+    :data:`WARNING_PERIOD` s per kind) sent as a :class:`LogRecord`, and comes out as
+    None (the loop ignores it). Other messages pass unchanged.
+
+    Args:
+        inbox: the queue from the node (``get(timeout)``, ``get_nowait()``).
+        send: sends a message to the node.
+    """
+
+    WARNING_PERIOD = 5.0
+
+    def __init__(self, inbox: Any, send: Any) -> None:
+        self._inbox = inbox
+        self._send = send
+        self._decoder = TrajectoryDecoder()
+        self._names: Optional[Tuple[str, ...]] = None
+        self._index: Optional[List[int]] = None
+        self._warned: Dict[str, float] = {}
+
+    def get(self, timeout: Optional[float] = None) -> Any:
+        """The next message (waiting up to ``timeout`` [s]; queue.Empty if none)."""
+        return self._convert(self._inbox.get(timeout=timeout))
+
+    def get_nowait(self) -> Any:
+        """The next message if there is one (else queue.Empty)."""
+        return self._convert(self._inbox.get_nowait())
+
+    def _warn(self, kind: str, text: str) -> None:
+        now = time.monotonic()
+        if now - self._warned.get(kind, -math.inf) >= self.WARNING_PERIOD:
+            self._warned[kind] = now
+            self._send(LogRecord('warning', text))
+
+    def _convert(self, message: Any) -> Any:
+        if not isinstance(message, StreamMessage):
+            return message
+        try:
+            _, names, times, (pos, vel, acc, eff) = self._decoder.decode(message.data)
+        except ValueError as err:
+            self._warn('malformed', f'joint_trajectory ignored: {err}')
+            return None
+        if names != self._names:
+            missing = [j for j in JOINT_NAMES if j not in names]
+            if missing:
+                self._warn('names', f'joint_trajectory lacks {missing}: ignored')
+                return None
+            self._names, self._index = names, [names.index(j) for j in JOINT_NAMES]
+        if pos is None or vel is None or not len(times):
+            self._warn('fields', 'joint_trajectory points need positions and velocities for '
+                                 'every joint: ignored')
+            return None
+        index = self._index
+        pos, vel = pos[:, index], vel[:, index]
+        acc = np.zeros_like(pos) if acc is None else acc[:, index]
+        eff = None if eff is None else eff[:, index]
+        return StreamPoints(times, pos, vel, acc, eff, message.received)
+
+
 def _worker(settings: RuntimeSettings, inbox: Any, conn: Any, stop: Any) -> None:
     """Entry point of the simulation process (``multiprocessing``, spawn start method)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the node coordinates the shutdown
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     parent = os.getppid()
-    threading.Thread(target=_orphan_watch, args=(parent,), daemon=True).start()
+    threading.Thread(target=_orphan_watch, args=(parent,), name='orphan_watch',
+                     daemon=True).start()
+    name_os_threads()
     try:
-        loop = SimulationLoop(settings, inbox, conn.send, stop)
+        loop = SimulationLoop(settings, StreamInbox(inbox, conn.send), conn.send, stop)
         conn.send(Ready())
         loop.run()
         conn.send(FinalStats(dict(loop.stats, steps=loop.sim.steps)))
@@ -509,6 +610,7 @@ def runtime_settings(p: Dict[str, Any], use_sim_time: bool) -> RuntimeSettings:
         start_delay=float(p['start_delay']), hold_time_constant=float(p['hold_time_constant']),
         resume_blend=float(p['resume_blend']),
         snapshot_every=min(_every(rate, p['tf_rate']), _every(rate, p['aux_rate'])),
+        publish_batch=int(p['publish_batch']),
         tick_sleep=float(p['tick_sleep']), robot=str(p['robot']), engine=str(p['engine']),
         gains=_gains(p),
         simulator=SimulatorConfig(
@@ -551,8 +653,6 @@ class BipedSim(Node):
         self._frame = str(p['frame_id'])
         self._tf_every = _every(self._rate, p['tf_rate'])
         self._aux_every = _every(self._rate, p['aux_rate'])
-        self._names: Optional[Tuple[str, ...]] = None
-        self._index: Optional[List[int]] = None
         self._received = 0
         self._stats: Dict[str, Any] = {}
         self._recorder = None
@@ -576,7 +676,10 @@ class BipedSim(Node):
         }
         self._pub_clock = (self.create_publisher(Clock, '/clock', _CLOCK)
                            if self._sim_time else None)
-        self._clock_msg = Clock()
+        self._clock_msg = ClockBytes()
+        # The node publishes /clock: it sets its own ROS clock from it, instead of
+        # receiving every tick back through rclpy's /clock subscription.
+        self._driven_clock = DrivenClock(self) if self._sim_time else None
         self._pub_rtf = self.create_publisher(Float64, '~/real_time_factor', 10)
         self._pub_tf = (self.create_publisher(TFMessage, '/tf', 100)
                         if TFMessage is not None else None)
@@ -601,7 +704,6 @@ class BipedSim(Node):
         if not isinstance(ready, Ready):
             raise RuntimeError(f'the simulation process failed:\n{getattr(ready, "text", ready)}')
 
-        self._decoder = TrajectoryDecoder()
         self._stream_sub = self.create_subscription(
             JointTrajectory, 'joint_trajectory', self._on_trajectory, _STREAM, raw=True)
         self._permit_deadline = time.monotonic() + PERMIT_TIMEOUT
@@ -616,6 +718,7 @@ class BipedSim(Node):
         self._thread = threading.Thread(target=self._receive, name='biped_sim_publish',
                                         daemon=True)
         self._thread.start()
+        name_os_threads()
         clock = (f'on simulated time (/clock, real_time_factor {p["real_time_factor"]:g})'
                  if self._sim_time else 'on the wall clock (use_sim_time false)')
         self.get_logger().info(
@@ -701,30 +804,9 @@ class BipedSim(Node):
 
     # -- stream ----------------------------------------------------------------------
     def _on_trajectory(self, data: bytes) -> None:
-        """Forward the streamed points (ROS times [ns]) to the simulation (raw message)."""
-        try:
-            _, names, times, (pos, vel, acc, eff) = self._decoder.decode(data)
-        except ValueError as err:
-            self.get_logger().warning(f'joint_trajectory ignored: {err}',
-                                      throttle_duration_sec=5.0)
-            return
-        if names != self._names:
-            missing = [j for j in JOINT_NAMES if j not in names]
-            if missing:
-                self.get_logger().warning(f'joint_trajectory lacks {missing}: ignored',
-                                          throttle_duration_sec=5.0)
-                return
-            self._names, self._index = names, [names.index(j) for j in JOINT_NAMES]
-        if pos is None or vel is None or not len(times):
-            self.get_logger().warning('joint_trajectory points need positions and velocities '
-                                      'for every joint: ignored', throttle_duration_sec=5.0)
-            return
-        index = self._index
-        pos, vel = pos[:, index], vel[:, index]
-        acc = np.zeros_like(pos) if acc is None else acc[:, index]
-        eff = None if eff is None else eff[:, index]
+        """Forward a streamed message (raw CDR) to the simulation process, which decodes it."""
         self._received += 1
-        self._send(StreamPoints(times, pos, vel, acc, eff, time.monotonic()))
+        self._send(StreamMessage(data, time.monotonic()))
 
     def _permit_start(self) -> None:
         """Let simulated time start once the recorder receives the stream (or at once)."""
@@ -737,6 +819,7 @@ class BipedSim(Node):
                                           f'{PERMIT_TIMEOUT:g} s: starting anyway')
             self._send(StartPermit())
             self._permit_timer.cancel()
+            name_os_threads()                       # the queue's feeder thread too
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
@@ -759,7 +842,10 @@ class BipedSim(Node):
                     self._health.failed('ended unexpectedly')
                 return
             try:
-                if isinstance(message, TickReport):
+                if isinstance(message, TickBatch):
+                    for report in message.reports():
+                        self._publish(report)
+                elif isinstance(message, TickReport):
                     self._publish(message)
                 elif isinstance(message, EventReport):
                     self._publish_events(message)
@@ -822,13 +908,13 @@ class BipedSim(Node):
         self._now_ns = max(self._now_ns, stamp)
         if self._pub_clock is None:
             return
-        msg = self._clock_msg
-        msg.clock.sec, msg.clock.nanosec = divmod(int(stamp), _NS)
-        self._pub_clock.publish(msg)
+        data = self._clock_msg.build(stamp)
+        self._pub_clock.publish(data)
+        self._driven_clock.update(self._now_ns)
         if self._recorder is not None:
             try:
-                self._recorder.write_direct('/clock', 'rosgraph_msgs/msg/Clock',
-                                            serialize_message(msg), stamp, _OFFERED)
+                self._recorder.write_direct('/clock', 'rosgraph_msgs/msg/Clock', data, stamp,
+                                            _OFFERED)
             except BagError:
                 pass                                 # finished: shutting down
 

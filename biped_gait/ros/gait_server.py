@@ -3,9 +3,9 @@
 Parameters: every gait parameter of :data:`biped_gait.parameters.PARAMETER_SPECS`
 (same names, units, ranges; defaults from ``config/gait.yaml``) and the read-only
 node parameters ``control_rate`` [Hz], ``horizon`` [points], ``frame_id``,
-``autostart``, ``realtime_priority``, ``robot``, ``stream_fields`` and ``stamp_mode``
-(:data:`biped_gait.ros.conversions.STREAM_PARAMETERS`; set them at launch:
-``--ros-args -p control_rate:=1000``).
+``autostart``, ``realtime_priority``, ``robot``, ``aux_rate``, ``stream_fields`` and
+``stamp_mode`` (:data:`biped_gait.ros.conversions.STREAM_PARAMETERS`; set them at
+launch: ``--ros-args -p control_rate:=1000``).
 
 Every change goes through one path, :meth:`GaitServer._try_apply`: full synthesis
 and validation; accepted -> the new gait is published on ``~/gait`` and ``~/report``
@@ -26,10 +26,10 @@ controller always has a fresh target; start walks on from that posture.
 
 Topics: ``~/gait`` (one cycle, transient local), ``joint_trajectory`` (every tick:
 setpoint plus ``horizon`` look-ahead points), ``~/zmp`` and ``~/com``
-(PointStamped, every tick), ``~/report`` (transient local), ``/robot_description``
-(transient local), ``~/markers`` (~30 Hz), ``~/stream_stats`` (1 Hz), ``/diagnostics``
-(1 Hz of wall time: stream and gait health, :mod:`biped_gait.ros.diagnostics`, thresholds
-``diagnostics.*`` read-only).
+(PointStamped, every tick, or at the read-only ``aux_rate`` [Hz]), ``~/report``
+(transient local), ``/robot_description`` (transient local), ``~/markers`` (~30 Hz),
+``~/stream_stats`` (1 Hz), ``/diagnostics`` (1 Hz of wall time: stream and gait
+health, :mod:`biped_gait.ros.diagnostics`, thresholds ``diagnostics.*`` read-only).
 
 Time: with ``use_sim_time`` true the stream follows ``/clock`` (the simulator owns
 time, :mod:`biped_gait.sim_runtime`): tick 0 is the first clock received once
@@ -87,8 +87,10 @@ from biped_gait.parameters import (AUTO, default_parameters, GaitParameters,
 from biped_gait.resources import urdf_path
 from biped_gait.robot import load_robot, RobotModel
 from biped_gait.ros import conversions, diagnostics
+from biped_gait.ros.clock_source import DrivenClock, read_clock
 from biped_gait.stream import GaitStream, PreparedGait, Setpoints, stamp_ns, stick_figure
 from biped_gait.synthesis import SynthesisResult, synthesize
+from biped_gait.thread_names import name_os_threads
 
 #: Default look-ahead points per streamed message. 10 points are 20 ms at 500 Hz and
 #: 10 ms at 1 kHz: longer than the 3-15 ms stalls seen on these VMs, so a
@@ -123,7 +125,7 @@ STATS_WINDOW = 1000
 DEFAULT_REALTIME_PRIORITY = 50
 
 NODE_PARAMETERS = ('control_rate', 'horizon', 'frame_id', 'autostart', 'robot',
-                   'realtime_priority', *conversions.STREAM_PARAMETERS,
+                   'realtime_priority', 'aux_rate', *conversions.STREAM_PARAMETERS,
                    *diagnostics.GAIT_SERVER_THRESHOLDS)
 
 _CLOCK = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
@@ -174,10 +176,11 @@ def _node_descriptor(description: str, integer_range: Optional[Tuple[int, int]] 
 class _Chunk:
     """CHUNK_TICKS pre-built ticks: serialized messages (stamps set) and their setpoints."""
 
-    __slots__ = ('first', 'trajectories', 'zmp', 'com', 'window')
+    __slots__ = ('first', 'trajectories', 'zmp', 'com', 'window', 't0')
 
     def __init__(self, first: int, trajectories: List[bytes], zmp: List[bytes],
-                 com: List[bytes], window: Setpoints) -> None:
+                 com: List[bytes], window: Setpoints, t0: int = 0) -> None:
+        self.t0 = t0                # the stamp of tick 0 [ns] the messages carry
         self.first = first
         self.trajectories = trajectories
         self.zmp = zmp
@@ -274,7 +277,10 @@ class GaitServer(Node):
         self.create_timer(1.0, self._publish_stats)
         self._start_diagnostics()
         if self._sim_time:
-            self.create_subscription(Clock, '/clock', self._on_clock, _CLOCK)
+            # Raw, and rclpy's own /clock subscription removed: the node clock is set
+            # from this one (one subscription at the control rate instead of two).
+            self._driven_clock = DrivenClock(self)
+            self.create_subscription(Clock, '/clock', self._on_clock, _CLOCK, raw=True)
         self._produce()
         self._threads = [threading.Thread(target=self._stream_loop, name='gait_stream',
                                           daemon=True),
@@ -282,6 +288,7 @@ class GaitServer(Node):
                                           daemon=True)]
         for thread in self._threads:
             thread.start()
+        name_os_threads()
 
     # -- parameters -------------------------------------------------------------
     def _declare_node_parameters(self) -> None:
@@ -298,6 +305,9 @@ class GaitServer(Node):
             'SCHED_FIFO priority of the stream thread (0: normal scheduling); needs '
             'CAP_SYS_NICE or an rtprio limit, else normal scheduling with a warning',
             (0, 99)))
+        self.declare_parameter('aux_rate', 0, _node_descriptor(
+            'Rate of ~/zmp and ~/com [Hz] (on ticks k with k % (control_rate / aux_rate) '
+            '== 0); 0 = every tick', (0, 1000)))
         self.declare_parameter('robot', 'paper', _node_descriptor(
             "Robot model: 'paper' (Table I), a name in config/robots/ or a YAML path"))
         for spec in conversions.STREAM_PARAMETERS.values():     # checked by the template
@@ -531,7 +541,8 @@ class GaitServer(Node):
                 self._produced = first + CHUNK_TICKS
                 self._stream.prune(max(min(first, self._tick), 0))
             ticks = np.arange(first, first + CHUNK_TICKS)
-            stamps = np.array([stamp_ns(self._t0, int(k), self._rate) for k in ticks])
+            t0 = self._t0
+            stamps = np.array([stamp_ns(t0, int(k), self._rate) for k in ticks])
             blocks = [self._trajectory_template.build_window(window, CHUNK_TICKS),
                       self._point_template.build(
                           conversions.zmp_points(window.zmp[:CHUNK_TICKS])),
@@ -539,7 +550,7 @@ class GaitServer(Node):
                           conversions.ros_points(window.com[:CHUNK_TICKS]))]
             stamped = [self._trajectory_template.stamped(blocks[0], stamps)] + \
                 [conversions.with_stamps(block, stamps) for block in blocks[1:]]
-            chunk = _Chunk(first, *[conversions.split(block) for block in stamped], window)
+            chunk = _Chunk(first, *[conversions.split(block) for block in stamped], window, t0)
             self._ring.append(chunk)
             return chunk
 
@@ -550,6 +561,11 @@ class GaitServer(Node):
             if tick < chunk.first + CHUNK_TICKS:
                 return chunk, tick - chunk.first
             self._ring.popleft()
+
+    def _aux_every(self) -> int:
+        """Ticks between ~/zmp and ~/com messages (``aux_rate``; 1 = every tick)."""
+        rate = int(self._value('aux_rate'))
+        return 1 if rate <= 0 else max(int(round(self._rate / rate)), 1)
 
     def lead_ticks(self) -> int:
         """Ticks sent ahead of ``/clock`` on simulated time: the horizon plus one (>= 2).
@@ -563,9 +579,10 @@ class GaitServer(Node):
         """Before the stream starts on /clock: nobody subscribes to it yet."""
         return not anchored and self._pub_trajectory.get_subscription_count() == 0
 
-    def _on_clock(self, msg: Clock) -> None:
-        """Newest simulated time; wakes the stream thread. A jump back is flagged."""
-        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+    def _on_clock(self, data: bytes) -> None:
+        """Newest simulated time (raw Clock); wakes the stream thread. A jump back is flagged."""
+        ns = read_clock(data)
+        self._driven_clock.update(ns)
         self._clock_wall = time.monotonic()         # /diagnostics: the age of /clock
         with self._clock_cond:
             if self._clock_ns is not None and ns < self._clock_ns:
@@ -584,6 +601,7 @@ class GaitServer(Node):
         """Publish every tick whose stamp is within the lead of /clock; never skip one."""
         try:
             lead_ns = stamp_ns(0, self.lead_ticks(), self._rate)
+            aux_every = self._aux_every()
             tick = 0
             publish = (self._pub_trajectory.publish, self._pub_zmp.publish,
                        self._pub_com.publish)
@@ -608,13 +626,21 @@ class GaitServer(Node):
                                 f'simulator?): the stream goes on from tick {tick} there')
                         self._clock_back = False
                         anchored = True
-                while stamp_ns(self._t0, tick, self._rate) - lead_ns <= clock:
-                    stamp = stamp_ns(self._t0, tick, self._rate)
+                t0, rate, limit = self._t0, self._rate, clock + lead_ns
+                while True:
+                    stamp = stamp_ns(t0, tick, rate)
+                    if stamp > limit:
+                        break
                     chunk, row = self._locate(tick)
-                    messages = (chunk.trajectories[row], chunk.zmp[row], chunk.com[row])
-                    for k, (send, data) in enumerate(zip(publish, messages)):
-                        restamp = self._restamp if k == 0 else True
-                        send(conversions.restamp(data, stamp) if restamp else data)
+                    # Messages pre-built before the stream (re-)anchored carry another t0.
+                    fresh = chunk.t0 == t0
+                    data = chunk.trajectories[row]
+                    publish[0](conversions.restamp(data, stamp)
+                               if self._restamp and not fresh else data)
+                    if tick % aux_every == 0:
+                        for send, data in ((publish[1], chunk.zmp[row]),
+                                           (publish[2], chunk.com[row])):
+                            send(data if fresh else conversions.restamp(data, stamp))
                     self._current = (chunk, row)
                     self._tick = tick
                     tick += 1
@@ -627,6 +653,7 @@ class GaitServer(Node):
         """Publish tick after tick at absolute deadlines; never skip one."""
         try:
             self._set_realtime(int(self._value('realtime_priority')))
+            aux_every = self._aux_every()
             tick = 0
             publish = (self._pub_trajectory.publish, self._pub_zmp.publish,
                        self._pub_com.publish)
@@ -640,8 +667,9 @@ class GaitServer(Node):
                 lateness = time.perf_counter() - deadline
                 chunk, row = self._locate(tick)
                 publish[0](chunk.trajectories[row])
-                publish[1](chunk.zmp[row])
-                publish[2](chunk.com[row])
+                if tick % aux_every == 0:
+                    publish[1](chunk.zmp[row])
+                    publish[2](chunk.com[row])
                 self._current = (chunk, row)
                 self._tick = tick
                 self._lateness[tick % STATS_WINDOW] = lateness
