@@ -218,6 +218,15 @@ class SimState:
     fallen: bool
 
 
+def _step_size(step: float, t: float, end: float) -> float:
+    """The integrator step [s] from ``t`` towards ``end``.
+
+    ``step``, or all that remains when less than 1 ns would be left after it.
+    """
+    h = min(step, end - t)
+    return end - t if end - t - h < 1e-9 else h
+
+
 def _side(leg: SupportLeg) -> str:
     return 'left' if leg == SupportLeg.LEFT else 'right'
 
@@ -531,14 +540,8 @@ class HybridSimulator:
             return events
         stalled = 0
         while end - self.time > 1e-12 and not self.fallen:
-            h = min(self.config.integrator_step, end - self.time)
-            if end - self.time - h < 1e-9:
-                h = end - self.time
-            before = self.time
-            self._substep(h, setpoints, events)
-            stalled = stalled + 1 if self.time <= before else 0
-            if stalled > 8:
-                raise SimulationError(self.time, 'contact events repeat without progress')
+            h = _step_size(self.config.integrator_step, self.time, end)
+            stalled = self._reference_step(h, setpoints, events, stalled)
         if self.fallen:
             self.time = end
         return events
@@ -557,11 +560,8 @@ class HybridSimulator:
                 starts = []
                 t = self.time
                 while end - t > 1e-12:
-                    h = min(step, end - t)
-                    if end - t - h < 1e-9:
-                        h = end - t
                     starts.append(t)
-                    t = t + h
+                    t = t + _step_size(step, t, end)
                 qs = np.empty((len(starts), 6))
                 planned = np.empty(len(starts), dtype=np.int8)
                 for i, t in enumerate(starts):
@@ -586,14 +586,22 @@ class HybridSimulator:
                 self._forces = self._forces_views     # the last checked forces
             if status == 0:                           # kern.DONE
                 return
-            h = min(step, end - self.time)  # the reference takes this step
-            if end - self.time - h < 1e-9:
-                h = end - self.time
-            before = self.time
-            self._substep(h, setpoints, events)
-            stalled = stalled + 1 if self.time <= before else 0
-            if stalled > 8:
-                raise SimulationError(self.time, 'contact events repeat without progress')
+            h = _step_size(step, self.time, end)      # the reference takes this step
+            stalled = self._reference_step(h, setpoints, events, stalled)
+
+    def _reference_step(self, h: float, setpoints: SetpointSource, events: List[SimEvent],
+                        stalled: int) -> int:
+        """One :meth:`_substep` of ``h`` [s]; the count of steps in a row without progress.
+
+        Raises:
+            SimulationError: more than 8 steps in a row did not advance time.
+        """
+        before = self.time
+        self._substep(h, setpoints, events)
+        stalled = stalled + 1 if self.time <= before else 0
+        if stalled > 8:
+            raise SimulationError(self.time, 'contact events repeat without progress')
+        return stalled
 
     def _substep(self, h: float, setpoints: SetpointSource, events: List[SimEvent]) -> None:
         """One integrator step (or up to a touchdown inside it)."""
