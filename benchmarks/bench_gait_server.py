@@ -215,6 +215,18 @@ def measure_latency(calls: int) -> Dict[str, object]:
             'synthesize_ms': _percentiles(1e3 * np.array(synth)), 'calls': calls}
 
 
+def measure_template(points: int, rate: int, repeats: int = 30) -> float:
+    """Median time [ms] to build the serialised-JointTrajectory template of a cycle."""
+    from biped_gait.joints import JOINT_NAMES
+    from biped_gait.ros.conversions import TrajectoryTemplate
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        TrajectoryTemplate(JOINT_NAMES, points, rate)
+        times.append(time.perf_counter() - start)
+    return 1e3 * float(np.median(times))
+
+
 def _stream_rows(result: Dict[str, object], label: str) -> List[Dict[str, object]]:
     rate = result['rate']
     server = result['server']
@@ -259,6 +271,10 @@ def run(quick: bool = False) -> List[Dict[str, object]]:
                              f'in-process synthesize() {latency["synthesize_ms"][key]:.1f} ms'})
     rows.append({'benchmark': 'gait_server.synthesize_round_trip.p50', 'unit': 'ms',
                  'value': latency['round_trip_ms']['p50'], 'note': 'request -> response'})
+    rows.append({'benchmark': 'gait_server.cycle_template_1400_points', 'unit': 'ms',
+                 'value': measure_template(1400, 1000),
+                 'note': 'median TrajectoryTemplate of a 1 kHz cycle (built when a gait '
+                         'change brings a new cycle length; ~/gait is published from it)'})
     for rate in (500, 1000):
         rows += _stream_rows(measure_stream(rate, seconds), f'gait_server.stream_{rate}hz')
     if not quick:
