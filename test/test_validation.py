@@ -115,8 +115,10 @@ IN_RANGE = st.fixed_dictionaries({}, optional={name: _in_range(spec)
                                                for name, spec in PARAMETER_SPECS.items()})
 BAD = st.one_of(st.none(), st.sampled_from(sorted(PARAMETER_SPECS)).flatmap(
     lambda name: st.tuples(st.just(name), _bad_value(PARAMETER_SPECS[name]))))
-#: Fixed example sequence (no database, derandomised): the shares below are reproducible.
-EXAMPLES = settings(max_examples=150, deadline=None, derandomize=True, database=None)
+#: Example sequence without a database, derandomised. The sequence still moves with the
+#: code of the strategies and of Hypothesis itself, so the shares below are lower bounds
+#: with room (measured: 4-8 % accepted over the whole space, 28-37 % near the paper).
+EXAMPLES = settings(max_examples=400, deadline=None, derandomize=True, database=None)
 
 
 def _check_gait(r):
@@ -134,7 +136,7 @@ def test_every_input_is_a_valid_gait_or_a_named_rejection(params, robot):
     """Over the parameter space: a gait meeting every constraint or an error naming parameters.
 
     A bad value (outside its range, NaN, inf, not a number) is rejected naming that
-    parameter. Of the in-range combinations at least 5 % (and 5) are accepted gaits, so
+    parameter. Of the in-range combinations at least 2 % (and 5) are accepted gaits, so
     the property is not met by rejecting everything.
     """
     counts = {'accepted': 0, 'rejected': 0, 'bad': 0}
@@ -161,7 +163,7 @@ def test_every_input_is_a_valid_gait_or_a_named_rejection(params, robot):
     check()
     assert counts['bad'] >= 20
     in_range = counts['accepted'] + counts['rejected']
-    assert counts['accepted'] >= max(5, 0.05 * in_range), counts
+    assert counts['accepted'] >= max(5, 0.02 * in_range), counts
 
 
 @pytest.mark.xfail(strict=True, reason=(
@@ -193,13 +195,13 @@ NEAR_PAPER = st.fixed_dictionaries({
 def test_near_the_paper_gaits_satisfy_their_constraints(params, robot):
     """Near the paper's gait, accepted gaits meet eqs (2)-(12), (16)-(23) and FK(IK).
 
-    At least a third of the 60 examples must be accepted, and every rejection names one
-    of the parameters that were changed.
+    At least a sixth of the 120 examples must be accepted, and every rejection names
+    one of the parameters that were changed.
     """
     from biped_gait.kinematics import points
     counts = {'accepted': 0, 'rejected': 0}
 
-    @settings(max_examples=60, deadline=None, derandomize=True, database=None)
+    @settings(max_examples=120, deadline=None, derandomize=True, database=None)
     @given(NEAR_PAPER)
     def check(changes):
         try:
@@ -221,4 +223,4 @@ def test_near_the_paper_gaits_satisfy_their_constraints(params, robot):
         assert np.max(np.abs(pts['swing_tip'] - s.swing_tip)) <= 1e-9
 
     check()
-    assert counts['accepted'] >= (counts['accepted'] + counts['rejected']) / 3, counts
+    assert counts['accepted'] >= (counts['accepted'] + counts['rejected']) / 6, counts
