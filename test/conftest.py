@@ -7,6 +7,28 @@ from biped_gait.robot import load_robot
 from biped_gait.synthesis import synthesize
 
 
+def _pin_hypothesis_examples() -> None:
+    """Keep the numeric literals of biped_gait's source out of Hypothesis' examples.
+
+    Hypothesis (6.13x on) mixes the constants of every loaded local module into the
+    values it draws, so a derandomized property test would draw other examples
+    whenever any source line changes, or another test file has loaded more modules
+    first (test_validation's acceptance shares moved that way). With that pool empty
+    the examples depend on each test alone. Private API: without it, nothing changes.
+    """
+    try:
+        from hypothesis.internal.conjecture import providers
+        from hypothesis.internal.constants_ast import Constants
+    except ImportError:
+        return
+    if hasattr(providers, '_get_local_constants'):
+        empty = Constants()
+        providers._get_local_constants = lambda: empty
+
+
+_pin_hypothesis_examples()
+
+
 #: Robot presets the whole suite runs over: the paper's (Table I) and a RABBIT-like one.
 ROBOTS = ('paper', 'rabbit')
 
