@@ -577,3 +577,54 @@ def test_split_parameters_describe_their_ranges(tmp_path: Path) -> None:
     (count,) = size.integer_range
     assert (count.from_value, count.to_value, count.step) == (0, 2 ** 63 - 1, 1)
     assert '0 = never' in duration.description and '0 = never' in size.description
+
+
+@pytest.mark.timeout(240)
+def test_exclude_keeps_a_topic_out_of_the_bag(spawn: Spawner, tmp_path: Path) -> None:
+    """``exclude`` (as the README shows it): the excluded topic is not recorded, others are."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+    spawn.domain(7)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(_domain(7)))
+    node = Node('exclude_test_publisher', context=context)
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    kept = node.create_publisher(String, '/bench/kept', qos)
+    left_out = node.create_publisher(String, '/bench/left_out', qos)
+    received: Dict[str, int] = {}
+
+    def on_stats(array: DiagnosticArray) -> None:
+        for status in array.status:
+            if status.name.startswith('recorder: /'):
+                values = {kv.key: kv.value for kv in status.values}
+                received[status.name.removeprefix('recorder: ')] = int(values['received'])
+    node.create_subscription(DiagnosticArray, '/recorder/stats', on_stats, 10)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    bag = tmp_path / 'run'
+    try:
+        recorder = _recorder(spawn, bag, "exclude:=['/bench/left_out', '/rosout']")
+        end = time.monotonic() + 120
+        while kept.get_subscription_count() == 0 and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        assert kept.get_subscription_count() == 1, ''.join(recorder.stderr)
+        for i in range(20):
+            kept.publish(String(data=str(i)))
+            left_out.publish(String(data=str(i)))
+        end = time.monotonic() + 120              # the recorder's counters saw them all
+        while received.get('/bench/kept', 0) < 20 and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        assert received.get('/bench/kept') == 20, received
+        assert left_out.get_subscription_count() == 0
+        recorder.popen.send_signal(signal.SIGINT)
+        assert recorder.wait(timeout=60) == 0, ''.join(recorder.stderr)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    got = _read_bag(bag)
+    assert '/bench/left_out' not in got and '/rosout' not in got
+    assert [m.data for _, m in got['/bench/kept']] == [str(i) for i in range(20)]
