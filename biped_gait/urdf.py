@@ -58,11 +58,7 @@ import sys
 from typing import Dict, List, Optional, Sequence, Tuple
 from xml.sax.saxutils import escape, quoteattr
 
-from biped_gait.robot import DEFAULT_HIP_HALF_WIDTH, load_robot, RobotModel
-
-#: Deprecated: the hip offset is ``RobotModel.hip_half_width``. Kept only while
-#: ``ros/biped_sim.py`` still imports it (its lateral ZMP and ``/tf``).
-HIP_HALF_WIDTH = DEFAULT_HIP_HALF_WIDTH
+from biped_gait.robot import load_robot, RobotModel
 
 #: Joint limits [rad] (lower, upper) per joint kind (not from the paper).
 JOINT_LIMITS = {'hip': (-1.6, 1.6), 'knee': (0.0, 2.6), 'ankle': (-1.6, 1.6)}

@@ -58,10 +58,7 @@ LATE_IMPORTS_ALLOWED = {
         'only after run() has set RMW_IMPLEMENTATION and ROS_DOMAIN_ID',
 }
 #: Late imports in files this change may not edit (issue 11, part 1): strict xfail.
-LATE_IMPORTS_PENDING = {
-    'biped_gait.ros.biped_sim': 'imports biped_gait.ros.recorder inside functions',
-    'biped_gait.ros.gait_server': 'imports biped_gait.urdf inside a function',
-}
+LATE_IMPORTS_PENDING: Dict[str, str] = {}
 
 
 class Import(NamedTuple):

@@ -375,9 +375,9 @@ def _bag_events(bag: Path) -> List[Dict[str, str]]:
 
 
 def _walk(p: Processes, listener: Listener, steps: int, bag: Path,
-          *sim_params: str) -> List[Dict]:
+          *sim_params: str, server_params: Tuple[str, ...] = ()) -> List[Dict]:
     """Walk ``steps`` steps from a fresh start; the contact events up to the last liftoff."""
-    server = p.gait_server()
+    server = p.gait_server(*server_params)
     sim = p.sim(f'bag_dir:={bag}', 'start_delay:=0.3', *sim_params)
     try:
         # The gait starts at the step boundary (double support): liftoffs lead touchdowns.
@@ -419,6 +419,61 @@ def test_the_walk_does_not_depend_on_the_host_speed(procs, tmp_path: Path) -> No
                 if key.startswith(('time', 'x', 'velocity_jump', 'normal_force')):
                     assert float(event[key]) == pytest.approx(float(ref[key]), abs=1e-9), \
                         (name, key, event, ref)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize('server_params, sim_params, rate', [
+    ((), ('engine:=mujoco',), 500),
+    (('control_rate:=1000',), ('control_rate:=1000.0',), 1000)], ids=['mujoco', '1kHz'])
+def test_the_mujoco_engine_and_1khz_walk_through_the_nodes(procs, tmp_path: Path,
+                                                           server_params, sim_params,
+                                                           rate) -> None:
+    """engine:=mujoco, and 1 kHz control on both nodes: steps of 0.7 s, every tick."""
+    p = procs(20 + rate // 1000)
+    listener = Listener(_domain(20 + rate // 1000))
+    try:
+        events = _walk(p, listener, 2, tmp_path / 'bag', *sim_params,
+                       server_params=server_params)
+    finally:
+        listener.close()
+    kinds = [e['kind'] for e in events]
+    assert kinds.count('touchdown') == 2 and 'fall' not in kinds and 'slip' not in kinds
+    times = [float(e['time']) for e in events if e['kind'] == 'touchdown']
+    assert times[1] - times[0] == pytest.approx(STEP, abs=2e-3)
+    stamps = np.array([read_stamp(d) for _, _, d in _bag_messages(tmp_path / 'bag',
+                                                                  ['/joint_states'])])
+    assert np.array_equal(np.diff(stamps), np.full(len(stamps) - 1, 10 ** 9 // rate))
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_reset_restarts_the_simulation_after_a_fall(procs) -> None:
+    """~/reset after a fall: the simulation restarts from the current setpoint."""
+    from std_srvs.srv import Trigger
+    p = procs(6)
+    listener = Listener(_domain(6))
+    try:
+        server = p.gait_server()
+        sim = p.sim('record:=false', 'start_delay:=0.3', 'fall_hip_height:=0.9')
+        listener.wait_for_clock(200_000_000, WAIT, [server, sim])
+        assert output(sim).count('fall:') == 1
+        client = listener.node.create_client(Trigger, '/biped_sim/reset')
+        assert client.wait_for_service(timeout_sec=WAIT)
+        future = client.call_async(Trigger.Request())
+        end = time.monotonic() + WAIT
+        while not future.done() and time.monotonic() < end:
+            time.sleep(0.05)
+        assert future.result().success
+        # The restarted simulation falls again (the hip is below 0.9 m): two falls.
+        while output(sim).count('fall:') < 2 and time.monotonic() < end:
+            time.sleep(0.05)
+        log = output(sim)
+        assert 'reset at t=' in log and log.count('fall:') == 2, log[-3000:]
+    finally:
+        listener.close()
 
 
 @pytest.mark.ros

@@ -143,14 +143,15 @@ from biped_gait.ros import diagnostics
 from biped_gait.ros.clock_source import ClockBytes, DrivenClock
 from biped_gait.ros.diagnostics import BIPED_SIM_THRESHOLDS, SimulationHealth
 from biped_gait.ros.param_specs import NodeParameter
-from biped_gait.ros.recorder import MAX_BAG_DURATION_LIMIT, MAX_BAG_SIZE_LIMIT
+from biped_gait.ros.recorder import (GraphRecorder, make_executor, MAX_BAG_DURATION_LIMIT,
+                                     MAX_BAG_SIZE_LIMIT, spin_until_shutdown)
 from biped_gait.sim_runtime import (ClockMode, ClockRepeat, EventReport, Failure, FinalStats,
                                     GainsUpdate, LogRecord, RateReport, Ready, ResetRequest,
                                     RuntimeSettings, SimulationLoop, StartPermit, StreamPoints,
                                     TickBatch, TickReport)
 from biped_gait.simulator import EventKind, SimEvent, SimState, SimulatorConfig
 from biped_gait.thread_names import name_os_threads
-from biped_gait.urdf import HIP_HALF_WIDTH
+from biped_gait.urdf import link_frames
 
 #: Simulated time starts at the latest this long [s] after the node (recorder not ready).
 PERMIT_TIMEOUT = 30.0
@@ -754,7 +755,6 @@ class BipedSim(Node):
     # -- recording -------------------------------------------------------------------
     def _start_recording(self, bag_dir: str) -> None:
         """Create the bag and the embedded graph recorder (raises BagError)."""
-        from biped_gait.ros.recorder import GraphRecorder
         self._writer = BagWriter(
             bag_dir, max_bag_duration=float(self._p['max_bag_duration']),
             max_bag_size=int(self._p['max_bag_size']),
@@ -969,7 +969,7 @@ class BipedSim(Node):
                                                       setpoint[1] - state.velocities]))
         left_n, right_n = state.left_force[1], state.right_force[1]
         if math.isfinite(state.cop) and left_n + right_n > 0:
-            lateral = HIP_HALF_WIDTH * (left_n - right_n) / (left_n + right_n)
+            lateral = self.robot.hip_half_width * (left_n - right_n) / (left_n + right_n)
             self._emit('zmp', stamp, np.array([state.cop, lateral, 0.0]))
         for side, force, ankle in (('left', state.left_force, state.left_ankle_torque),
                                    ('right', state.right_force, state.right_ankle_torque)):
@@ -992,18 +992,10 @@ class BipedSim(Node):
 
     def transforms(self, state: SimState, stamp: int) -> List[tuple]:
         """``/tf`` of a state: frame_id -> base_link and the link frames of the URDF."""
-        q = state.positions
-        thigh, shank = float(self.robot.length[1]), float(self.robot.length[0])
-        out = [(stamp, self._frame, 'base_link', (float(state.hip[0]), 0.0, float(state.hip[1])),
-                _quaternion_y(float(state.theta[2])))]
-        for side, offset, y in (('left', 0, HIP_HALF_WIDTH), ('right', 3, -HIP_HALF_WIDTH)):
-            out += [(stamp, 'base_link', f'{side}_thigh', (0.0, y, 0.0),
-                     _quaternion_y(float(q[offset]))),
-                    (stamp, f'{side}_thigh', f'{side}_shank', (0.0, 0.0, -thigh),
-                     _quaternion_y(float(q[offset + 1]))),
-                    (stamp, f'{side}_shank', f'{side}_foot', (0.0, 0.0, -shank),
-                     _quaternion_y(float(q[offset + 2])))]
-        return out
+        return [(stamp, parent, child, xyz, _quaternion_y(angle))
+                for parent, child, xyz, angle in link_frames(
+                    self.robot, self._frame, state.hip, float(state.theta[2]),
+                    state.positions)]
 
     def _publish_tf(self, state: SimState, stamp: int) -> None:
         transforms = self.transforms(state, stamp)
@@ -1133,7 +1125,6 @@ def main(args: Optional[List[str]] = None) -> int:
         print(f'biped_sim: cannot start: {err}', file=sys.stderr)
         rclpy.try_shutdown()
         return 1
-    from biped_gait.ros.recorder import make_executor, spin_until_shutdown
     executor = make_executor()
     executor.add_node(node)
     code = 0

@@ -91,6 +91,7 @@ from biped_gait.ros.clock_source import DrivenClock, read_clock
 from biped_gait.stream import GaitStream, PreparedGait, Setpoints, stamp_ns, stick_figure
 from biped_gait.synthesis import SynthesisResult, synthesize
 from biped_gait.thread_names import name_os_threads
+from biped_gait.urdf import generate_urdf
 
 #: Default look-ahead points per streamed message. 10 points are 20 ms at 500 Hz and
 #: 10 ms at 1 kHz: longer than the 3-15 ms stalls seen on these VMs, so a
@@ -499,7 +500,6 @@ class GaitServer(Node):
         if self._robot.name == 'paper_five_link' or self._value('robot') == 'paper':
             text = urdf_path().read_text(encoding='utf-8')
         else:
-            from biped_gait.urdf import generate_urdf
             text = generate_urdf(self._robot)
         self._pub_description.publish(String(data=text))
 
