@@ -32,8 +32,9 @@ def soak(minutes: float, rate: int, warmup: float = 30.0, quiet: bool = False) -
         run_dir = Path(tmp)
         env = _environment(None)
         procs = Supervisor(run_dir, env)
-        procs.start('gait_server', ['-p', f'control_rate:={rate}'])
-        procs.start('biped_sim', ['-p', f'control_rate:={rate}',
+        # On simulated time (the project's default), paced at real time.
+        procs.start('gait_server', ['-p', f'control_rate:={rate}', '-p', 'use_sim_time:=true'])
+        procs.start('biped_sim', ['-p', f'control_rate:={rate}', '-p', 'use_sim_time:=true',
                                   '-p', f'bag_dir:={run_dir / "bag"}'])
         if not quiet:
             print(f'[soak] {minutes:g} min at {rate} Hz, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}',
