@@ -234,12 +234,51 @@ def optimise_hip_velocities(params: GaitParameters, robot: RobotModel,
     if best is not None and np.isfinite(best_margin) and all(f is None for f in fixed):
         box = np.array([[s.minimum, s.maximum] for s in specs])
         best, best_margin = _refine(search, best, best_margin, coarse, box)
+    elif best is not None and np.isfinite(best_margin) and any(f is None for f in fixed):
+        free = 0 if fixed[0] is None else 1
+        best, best_margin = _refine_one(search, best, best_margin, free,
+                                        (lo[free], hi[free]))
     if best is None or not np.isfinite(best_margin):
         raise InfeasibleGaitError(
             ['hip_velocity_start', 'hip_velocity_junction', 'hip_height', 'hip_offset_single',
              'hip_offset_double'],
             'no hip velocities keep every posture within the leg reach')
     return best[0], best[1], best_margin
+
+
+def _refine_one(search: 'MarginSearch', best: Tuple[float, float], margin: float, free: int,
+                bracket: Tuple[float, float]) -> Tuple[Tuple[float, float], float]:
+    """One velocity given: golden-section search of the other in the zoom's last bracket.
+
+    Keeps ``best`` unless a strictly larger margin is found (never worse than the zoom).
+    """
+    lo, hi = float(bracket[0]), float(bracket[1])
+
+    def value(v: float) -> float:
+        pair = list(best)
+        pair[free] = v
+        with np.errstate(all='ignore'):
+            m = float(search.margins(np.array([pair[0]]), np.array([pair[1]]))[0])
+        return m if np.isfinite(m) else -np.inf
+    ratio = (np.sqrt(5.0) - 1.0) / 2.0
+    a, b = lo, hi
+    c, d = b - ratio * (b - a), a + ratio * (b - a)
+    fc, fd = value(c), value(d)
+    while b - a > 1e-7:
+        if fc >= fd:
+            b, d, fd = d, c, fc
+            c = b - ratio * (b - a)
+            fc = value(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + ratio * (b - a)
+            fd = value(d)
+    v, m = (c, fc) if fc >= fd else (d, fd)
+    if m > margin:
+        pair = list(best)
+        pair[free] = v
+        return (float(pair[0]), float(pair[1])), m
+    return best, margin
 
 
 def _local_maxima(axes, grid: np.ndarray, count: int):

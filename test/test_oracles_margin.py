@@ -103,18 +103,13 @@ def brute_force_best(p: GaitParameters, robot, chosen):
             best[1], best[2])
 
 
-MISSED = pytest.mark.xfail(
-    strict=True, reason='optimise_hip_velocities (biped_gait/hip_velocity.py) with one '
-    'velocity given refines only by the zoomed grid (LEVELS = 4, ~8e-3 m/s); across the '
-    'margin ridge that costs 1.1 mm for the paper robot')
-
 CASES = [
     pytest.param('paper', {}, id='paper-default'),
     pytest.param('paper', {'double_support_duration': 0.2, 'hip_height': 0.54},
                  id='paper-long-ds-low-hip'),
     pytest.param('paper', {'swing_clearance_x': 0.05, 'single_support_duration': 0.5},
                  id='paper-s_m-short-ss'),
-    pytest.param('paper', {'hip_velocity_start': 0.5}, marks=MISSED, id='paper-v_h1-given'),
+    pytest.param('paper', {'hip_velocity_start': 0.5}, id='paper-v_h1-given'),
     pytest.param('rabbit', {}, id='rabbit-default'),
     pytest.param('rabbit', {'step_length': 0.6, 'hip_offset_single': 0.1,
                             'hip_offset_double': 0.12}, id='rabbit-short-step'),
