@@ -16,7 +16,7 @@ import sys
 import tempfile
 import threading
 import time
-from typing import Dict, Iterator, List, Optional, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Tuple
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
@@ -203,6 +203,17 @@ class Listener:
         logs = '\n'.join(output(p)[-3000:] for p in procs)
         raise AssertionError(f'{count} {what} events not within {timeout} s; got '
                              f'{self.kinds()}\n{logs}')
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = WAIT) -> Any:
+        """Call service ``name``; its response (AssertionError after ``timeout``)."""
+        client = self.node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=timeout), f'{name} not available'
+        future = client.call_async(request)
+        end = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < end:
+            time.sleep(0.05)
+        assert future.done(), f'{name}: no response within {timeout} s'
+        return future.result()
 
     def wait_for_clock(self, ns: int, timeout: float, procs: List[subprocess.Popen]) -> None:
         """Wait until /clock reaches ``ns``."""
@@ -460,13 +471,8 @@ def test_reset_restarts_the_simulation_after_a_fall(procs) -> None:
         sim = p.sim('record:=false', 'start_delay:=0.3', 'fall_hip_height:=0.9')
         listener.wait_for_clock(200_000_000, WAIT, [server, sim])
         assert output(sim).count('fall:') == 1
-        client = listener.node.create_client(Trigger, '/biped_sim/reset')
-        assert client.wait_for_service(timeout_sec=WAIT)
-        future = client.call_async(Trigger.Request())
+        assert listener.call(Trigger, '/biped_sim/reset', Trigger.Request()).success
         end = time.monotonic() + WAIT
-        while not future.done() and time.monotonic() < end:
-            time.sleep(0.05)
-        assert future.result().success
         # The restarted simulation falls again (the hip is below 0.9 m): two falls.
         while output(sim).count('fall:') < 2 and time.monotonic() < end:
             time.sleep(0.05)
@@ -485,7 +491,7 @@ def test_stream_loss_holds_and_resumes(procs) -> None:
     listener = Listener(_domain(1))
     try:
         server = p.gait_server()
-        sim = p.sim('record:=false', 'start_delay:=0.3', 'stream_timeout:=0.5')
+        sim = p.sim('record:=false', 'start_delay:=0.3', 'lockstep_timeout:=0.5')
         listener.wait_for_count('touchdown', 1, WAIT, [server, sim])
         os.killpg(server.pid, signal.SIGKILL)
         server.wait(timeout=5)
@@ -524,14 +530,10 @@ def test_a_restarted_simulator_gets_the_stream_again(procs) -> None:
         listener.wait_for_count('touchdown', 1, WAIT, [server, sim])
         os.killpg(sim.pid, signal.SIGKILL)
         sim.wait(timeout=5)
-        client = listener.node.create_client(SetParametersAtomically, '/gait_server/validate')
-        assert client.wait_for_service(timeout_sec=WAIT)
-        future = client.call_async(SetParametersAtomically.Request())
-        end = time.monotonic() + WAIT
-        while not future.done() and time.monotonic() < end:
-            time.sleep(0.05)
-        assert future.done() and server.poll() is None      # answers while the clock stands
-        assert 'no parameters given' in future.result().result.reason
+        result = listener.call(SetParametersAtomically, '/gait_server/validate',
+                               SetParametersAtomically.Request()).result
+        assert server.poll() is None                         # answers while the clock stands
+        assert 'no parameters given' in result.reason
         sim = p.sim('record:=false', 'start_delay:=0.3', 'real_time_factor:=0.0')
         listener.wait_for_count('touchdown', 2, WAIT, [server, sim])
         assert 'fall' not in listener.kinds(), listener.kinds()

@@ -583,6 +583,7 @@ def test_split_parameters_describe_their_ranges(tmp_path: Path) -> None:
 def test_exclude_keeps_a_topic_out_of_the_bag(spawn: Spawner, tmp_path: Path) -> None:
     """``exclude`` (as the README shows it): the excluded topic is not recorded, others are."""
     from diagnostic_msgs.msg import DiagnosticArray
+    from helpers.bag_publisher import received_counts
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -597,12 +598,8 @@ def test_exclude_keeps_a_topic_out_of_the_bag(spawn: Spawner, tmp_path: Path) ->
     left_out = node.create_publisher(String, '/bench/left_out', qos)
     received: Dict[str, int] = {}
 
-    def on_stats(array: DiagnosticArray) -> None:
-        for status in array.status:
-            if status.name.startswith('recorder: /'):
-                values = {kv.key: kv.value for kv in status.values}
-                received[status.name.removeprefix('recorder: ')] = int(values['received'])
-    node.create_subscription(DiagnosticArray, '/recorder/stats', on_stats, 10)
+    node.create_subscription(DiagnosticArray, '/recorder/stats',
+                             lambda array: received.update(received_counts(array)), 10)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     bag = tmp_path / 'run'

@@ -41,6 +41,16 @@ def _message(topic: str, i: int) -> object:
     return message
 
 
+def received_counts(array: DiagnosticArray) -> Dict[str, int]:
+    """Messages received per topic, from the recorder's ``~/stats`` (one status a topic)."""
+    out = {}
+    for status in array.status:
+        if status.name.startswith('recorder: /'):
+            values = {kv.key: kv.value for kv in status.values}
+            out[status.name.removeprefix('recorder: ')] = int(values['received'])
+    return out
+
+
 def _spin_until(node: Node, condition: object, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -96,10 +106,7 @@ def main() -> int:
         received: Dict[str, int] = {}
 
         def on_stats(array: DiagnosticArray) -> None:
-            for status in array.status:
-                if status.name.startswith('recorder: /'):
-                    values = {kv.key: kv.value for kv in status.values}
-                    received[status.name.removeprefix('recorder: ')] = int(values['received'])
+            received.update(received_counts(array))
 
         node.create_subscription(DiagnosticArray, '/recorder/stats', on_stats, 10)
         done = _spin_until(node, lambda: all(received.get(t, 0) >= n for t, n in sent.items())
