@@ -46,7 +46,7 @@ $(STAMP): requirements.txt setup.py
 	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check \
 		-r requirements.txt -e .
 	@# Compile the numba kernels once (cached in __pycache__), not inside a timed node start.
-	$(VENV)/bin/python -m biped_gait.fast
+	$(VENV)/bin/python -m biped_gait.sim.fast
 	touch $@
 
 test: $(STAMP)
@@ -66,8 +66,8 @@ figures: $(STAMP)
 
 # Regenerate the checked-in URDFs from config/ (test/test_urdf.py checks them).
 urdf: $(STAMP)
-	$(VENV)/bin/python -m biped_gait.urdf --output urdf/biped.urdf
-	$(VENV)/bin/python -m biped_gait.urdf --robot rabbit --output urdf/rabbit.urdf
+	$(VENV)/bin/python -m biped_gait.model.urdf --output urdf/biped.urdf
+	$(VENV)/bin/python -m biped_gait.model.urdf --robot rabbit --output urdf/rabbit.urdf
 
 clean:
 	rm -rf build install log figures benchmarks/out .pytest_cache .hypothesis *.egg-info

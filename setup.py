@@ -94,7 +94,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'biped-gait = biped_gait.cli:main',
+            'biped-gait = biped_gait.analysis.cli:main',
             'gait_server = biped_gait.ros.gait_server:main',
             'biped_sim = biped_gait.ros.biped_sim:main',
             'recorder = biped_gait.ros.recorder:main',

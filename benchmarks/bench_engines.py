@@ -2,7 +2,7 @@
 
 Each engine walks the paper's gait from its planned setpoints (offline, no DDS) with
 the same tracking controller at 500 Hz control and 2 kHz integration (paper: RK4
-at 0.5 ms; MuJoCo: ``implicitfast`` at 0.5 ms, see :mod:`biped_gait.mujoco_engine`).
+at 0.5 ms; MuJoCo: ``implicitfast`` at 0.5 ms, see :mod:`biped_gait.sim.mujoco_engine`).
 Reported per engine: the real-time factor (simulated seconds per wall second, best
 of ``repeat`` runs) and the wall time per control period; for MuJoCo also the bare
 ``mj_step`` cost (the engine's share, without the Python controller and events).
@@ -14,10 +14,10 @@ import argparse
 import time
 from typing import Dict, List
 
-from biped_gait.controller import SetpointTrack
-from biped_gait.parameters import default_parameters
-from biped_gait.simulator import HybridSimulator, SimulatorConfig
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.sim.controller import SetpointTrack
+from biped_gait.sim.simulator import HybridSimulator, SimulatorConfig
 
 RATE = 500.0
 
@@ -49,7 +49,7 @@ def run(quick: bool = False) -> List[Dict[str, object]]:
     _walk(HybridSimulator, gait, track, 0.05, 1)        # compile or load the kernels first
     engines = [('paper', HybridSimulator)]
     try:
-        from biped_gait.mujoco_engine import MujocoSimulator
+        from biped_gait.sim.mujoco_engine import MujocoSimulator
         engines.append(('mujoco', MujocoSimulator))
     except ImportError as err:
         missing = str(err)

@@ -140,8 +140,8 @@ def measure_latency(calls: int) -> Dict[str, object]:
     from rcl_interfaces.srv import SetParametersAtomically
     from trajectory_msgs.msg import JointTrajectory
 
-    from biped_gait.parameters import default_parameters, GaitParameters
-    from biped_gait.synthesis import synthesize
+    from biped_gait.gait.parameters import default_parameters, GaitParameters
+    from biped_gait.gait.synthesis import synthesize
 
     server = _server(500)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -217,7 +217,7 @@ def measure_latency(calls: int) -> Dict[str, object]:
 
 def measure_template(points: int, rate: int, repeats: int = 30) -> float:
     """Median time [ms] to build the serialised-JointTrajectory template of a cycle."""
-    from biped_gait.joints import JOINT_NAMES
+    from biped_gait.model.joints import JOINT_NAMES
     from biped_gait.ros.conversions import TrajectoryTemplate
     times = []
     for _ in range(repeats):

@@ -6,7 +6,7 @@ Times, in the same run:
   checks, RK4 at 2 kHz) at 1 kHz and 500 Hz control: RK4 steps per second and the
   real-time factor (simulated seconds per wall second);
 * one forward-dynamics evaluation: the simulator's own (A1)/(A2) path, the generic
-  :meth:`biped_gait.dynamics.Dynamics.forward_single`, and ``pinocchio.aba`` on the
+  :meth:`biped_gait.model.dynamics.Dynamics.forward_single`, and ``pinocchio.aba`` on the
   same URDF (``urdf/biped.urdf``: base_link fixed, the massless ankle joints locked
   with ``buildReducedModel``, i.e. the 4 hip/knee joints of a hanging torso - a
   tree of comparable size; pinocchio is the reference cost of a compiled ABA called
@@ -27,12 +27,12 @@ from typing import Callable, Dict, List
 
 import numpy as np
 
-from biped_gait.controller import SetpointTrack
-from biped_gait.dynamics import Dynamics
-from biped_gait.parameters import default_parameters
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.dynamics import Dynamics
 from biped_gait.resources import urdf_path
-from biped_gait.simulator import HybridSimulator, SimulatorConfig
-from biped_gait.synthesis import synthesize
+from biped_gait.sim.controller import SetpointTrack
+from biped_gait.sim.simulator import HybridSimulator, SimulatorConfig
 
 
 def _per_call(fn: Callable[[], object], calls: int, repeat: int = 5) -> float:
@@ -123,7 +123,7 @@ def run(quick: bool = False) -> List[Dict[str, object]]:
     rows.append(('numpy reference simulator at 1000 Hz control: real-time factor',
                  ref['sim'] / ref['wall'], 'x', 'fast=False (the test oracle)'))
     try:
-        from biped_gait.mujoco_engine import MujocoSimulator
+        from biped_gait.sim.mujoco_engine import MujocoSimulator
         mj = _walk(gait, track, 1000.0, duration, MujocoSimulator)
         mj_rtf = mj['sim'] / mj['wall']
         rows.append(('mujoco engine at 1000 Hz control: real-time factor', mj_rtf, 'x',

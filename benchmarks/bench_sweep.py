@@ -16,9 +16,9 @@ from typing import Dict, List
 
 import numpy as np
 
-from biped_gait.parameters import default_parameters
-from biped_gait.robot import load_robot
-from biped_gait.sweep import sweep, SweepResult
+from biped_gait.analysis.sweep import sweep, SweepResult
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.model.robot import load_robot
 
 X_NAME, Y_NAME = 'step_length', 'single_support_duration'
 X_RANGE, Y_RANGE = (0.3, 0.9), (0.3, 1.0)

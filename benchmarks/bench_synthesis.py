@@ -11,12 +11,12 @@ from typing import Callable, Dict, List
 
 import numpy as np
 
-from biped_gait.gait import evaluate_step
-from biped_gait.hip_velocity import optimise_hip_velocities
-from biped_gait.parameters import default_parameters
-from biped_gait.robot import load_robot
-from biped_gait.swing import solve_swing
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.gait import evaluate_step
+from biped_gait.gait.hip_velocity import optimise_hip_velocities
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.swing import solve_swing
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.robot import load_robot
 
 
 def _times(fn: Callable[[], object], repeat: int) -> np.ndarray:

@@ -11,7 +11,7 @@
 #
 # The hardware is the <ros2_control> block of urdf/biped.urdf (published on
 # /robot_description by gait_server): mock_components/GenericSystem by default, with a
-# position and a velocity command interface per joint; `python -m biped_gait.urdf
+# position and a velocity command interface per joint; `python -m biped_gait.model.urdf
 # --hardware-plugin <your/Plugin>` generates the same URDF for real hardware.
 # test/test_jtc_stream.py reads this file: the controller section configures its
 # restatement of the JTC's acceptance rules (test/helpers/jtc_rules.py), the gait_server
@@ -31,7 +31,7 @@ controller_manager:
 
 joint_trajectory_controller:
   ros__parameters:
-    # The six joints of the URDF, in biped_gait.joints.JOINT_NAMES order.
+    # The six joints of the URDF, in biped_gait.model.joints.JOINT_NAMES order.
     joints: [left_hip, left_knee, left_ankle, right_hip, right_knee, right_ankle]
     # Position + velocity: the stream's velocities go straight to the hardware as
     # feed-forward. No effort interface, so the stream must not carry effort

@@ -2,9 +2,9 @@
 
 import pytest
 
-from biped_gait.parameters import default_parameters
-from biped_gait.robot import load_robot
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.robot import load_robot
 
 
 def _pin_hypothesis_examples() -> None:

@@ -1,7 +1,8 @@
 """The import structure of biped_gait: layers, no cycles, no late imports, no ROS in the core.
 
 Every module's imports are read with :mod:`ast` (nothing is imported). The layers,
-declared once in :data:`LAYERS`, follow the rule ``model`` <- ``gait`` <- ``sim`` <-
+declared once in :data:`LAYERS` (top-level modules) and :data:`PACKAGE_LAYERS`
+(subpackages), follow the rule ``model`` <- ``gait`` <- ``sim`` <-
 ``analysis``, ``bag`` standalone, ``ros`` on top, over a ``base`` that all may use
 (the exception tree, resource paths, the read-only array helper, thread names): a
 module may import its own layer and the layers :data:`MAY_IMPORT` lists, nothing
@@ -17,28 +18,27 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / 'biped_gait'
 
-#: Layer of every flat core module (``biped_gait.<name>``).
+#: Layer of every top-level module (``biped_gait.<name>``).
 LAYERS: Dict[str, str] = {
     # base: no knowledge of the robot; every layer (bag included) may import it
     'biped_gait': 'base', 'exceptions': 'base', 'resources': 'base', 'arrays': 'base',
     'thread_names': 'base',
-    # model: the robot and its equations (paper Table I, (A1)-(A3), eq (24), ZMP)
-    'robot': 'model', 'joints': 'model', 'kinematics': 'model', 'dynamics': 'model',
-    'inverse_dynamics': 'model', 'zmp': 'model', 'energetics': 'model', 'urdf': 'model',
-    'polynomial': 'model', 'jit': 'model', 'dynamics_kernels': 'model',
-    # gait: the synthesis of a gait and its tick schedule
-    'parameters': 'gait', 'swing': 'gait', 'hip': 'gait', 'hip_velocity': 'gait',
-    'gait': 'gait', 'synthesis': 'gait', 'synthesis_kernels': 'gait',
-    'open_parameters': 'gait', 'stream': 'gait',
-    # sim: engines, controller, closed-loop analysis, the simulation loop
-    'controller': 'sim', 'simulator': 'sim', 'sim_kernels': 'sim', 'mujoco_engine': 'sim',
-    'stability': 'sim', 'sim_runtime': 'sim', 'fast': 'sim',
-    # analysis: figures, sweeps, recorded walks, the command line
-    'figures': 'analysis', 'walk_analysis': 'analysis', 'sweep': 'analysis',
-    'command_line': 'analysis', 'cli': 'analysis', '__main__': 'analysis',
+    # ``python -m biped_gait``: the command line of the analysis layer
+    '__main__': 'analysis',
 }
-#: Layer of every module of a subpackage.
-PACKAGE_LAYERS = {'biped_gait.bag': 'bag', 'biped_gait.ros': 'ros'}
+#: Layer of every module of a subpackage (``biped_gait.<package>.<name>``).
+PACKAGE_LAYERS = {
+    # model: the robot and its equations (paper Table I, (A1)-(A3), eq (24), ZMP)
+    'biped_gait.model': 'model',
+    # gait: the synthesis of a gait and its tick schedule
+    'biped_gait.gait': 'gait',
+    # sim: engines, controller, closed-loop analysis, the simulation loop
+    'biped_gait.sim': 'sim',
+    # analysis: figures, sweeps, recorded walks, the command line
+    'biped_gait.analysis': 'analysis',
+    'biped_gait.bag': 'bag',
+    'biped_gait.ros': 'ros',
+}
 #: The layers a layer may import besides its own.
 MAY_IMPORT: Dict[str, Set[str]] = {
     'base': set(),

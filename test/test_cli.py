@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
-from biped_gait.parameters import default_parameters
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.synthesis import synthesize
 
 
 def _run(*args):
@@ -84,7 +84,7 @@ def test_figures_written(tmp_path):
 
 def test_stability_reports_the_library_analysis():
     """``stability --json``: exit 0, a stable orbit, the numbers of ``stability.analyse``."""
-    from biped_gait.stability import analyse
+    from biped_gait.sim.stability import analyse
     proc = _run('stability', '--json')
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)

@@ -10,7 +10,7 @@ import pytest
 from rclpy.serialization import deserialize_message
 from trajectory_msgs.msg import JointTrajectory
 
-from biped_gait.joints import JOINT_NAMES
+from biped_gait.model.joints import JOINT_NAMES
 from biped_gait.ros import conversions
 from biped_gait.ros.conversions import POINT_FIELDS, TrajectoryTemplate
 

@@ -33,11 +33,11 @@ from std_msgs.msg import String
 import yaml
 
 from biped_gait.bag import BagWriter
-from biped_gait.robot import load_robot
+from biped_gait.model.robot import load_robot
 from biped_gait.ros.biped_sim import PARAMETERS
 from biped_gait.ros.diagnostics import (BIPED_SIM_THRESHOLDS, GAIT_SERVER_THRESHOLDS,
                                         SimulationHealth)
-from biped_gait.simulator import EventKind, SimEvent
+from biped_gait.sim.simulator import EventKind, SimEvent
 
 REPO = Path(__file__).resolve().parent.parent
 #: Wall-clock bound [s] of a wait on an event: generous, a slow host only takes longer.

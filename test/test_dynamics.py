@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from biped_gait.dynamics import Dynamics
-from biped_gait.kinematics import points, swing_tip_jacobian
-from biped_gait.kinematics import swing_tip_jacobian_dot_times_rate
+from biped_gait.model.dynamics import Dynamics
+from biped_gait.model.kinematics import points, swing_tip_jacobian
+from biped_gait.model.kinematics import swing_tip_jacobian_dot_times_rate
 
 RNG = np.random.default_rng(7)
 POSTURES = RNG.uniform(-1.2, 1.2, (20, 5))

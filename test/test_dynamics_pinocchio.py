@@ -8,10 +8,10 @@ chain), D = T^T M_pin T and G = T^T g_pin must hold.
 import numpy as np
 import pytest
 
-from biped_gait.dynamics import Dynamics
-from biped_gait.joints import joint_positions, SELECTION, SupportLeg
-from biped_gait.kinematics import points, unit_derivative
-from biped_gait.robot import urdf_file
+from biped_gait.model.dynamics import Dynamics
+from biped_gait.model.joints import joint_positions, SELECTION, SupportLeg
+from biped_gait.model.kinematics import points, unit_derivative
+from biped_gait.model.robot import urdf_file
 
 pin = pytest.importorskip('pinocchio')
 
@@ -90,7 +90,7 @@ def test_energies_match_pinocchio(planar, robot, seed, stance):
 
 def _touchdown_states(robot, count=6, seed=30):
     """Postures with both tips on the ground (hip between them) and random pre-impact rates."""
-    from biped_gait.kinematics import leg_ik
+    from biped_gait.model.kinematics import leg_ik
     rng = np.random.default_rng(seed)
     for _ in range(count):
         step, hip_x = rng.uniform(0.2, 0.45), rng.uniform(0.3, 0.7)
@@ -119,7 +119,7 @@ def test_impact_matches_pinocchio_impulse_dynamics(planar, robot, stance):
 
 def test_impact_impulse_lies_in_the_constraint_directions(robot):
     """N^T D (theta'+ - theta'-) = 0 for N spanning the null space of the swing-tip Jacobian."""
-    from biped_gait.kinematics import swing_tip_jacobian
+    from biped_gait.model.kinematics import swing_tip_jacobian
     dyn = Dynamics(robot)
     for theta, before in _touchdown_states(robot, seed=31):
         jump = dyn.impact(theta, before) - before

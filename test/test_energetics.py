@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from biped_gait.energetics import energetics
-from biped_gait.gait import evaluate_step
-from biped_gait.joints import JOINT_NAMES, joint_positions, SupportLeg
+from biped_gait.gait.gait import evaluate_step
+from biped_gait.model.energetics import energetics
+from biped_gait.model.joints import JOINT_NAMES, joint_positions, SupportLeg
 
 
 def _power(gait, t):

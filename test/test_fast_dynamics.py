@@ -1,7 +1,7 @@
 """The compiled fast paths of the paper engine against the numpy reference.
 
-The kernels of :mod:`biped_gait.sim_kernels` must reproduce the reference
-(:class:`~biped_gait.dynamics.Dynamics`, ``HybridSimulator(fast=False)``,
+The kernels of :mod:`biped_gait.sim.sim_kernels` must reproduce the reference
+(:class:`~biped_gait.model.dynamics.Dynamics`, ``HybridSimulator(fast=False)``,
 ``TrackingController.reference_torques``, ``SetpointTrack(fast=False)``) to 1e-10
 on random states, and whole walks must give the same events, touchdowns within
 1e-9 s. Skipped without numba (the reference is then the only path).
@@ -12,15 +12,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from biped_gait.controller import (ControllerGains, Setpoint, SetpointTrack,
-                                   TrackingController)
-from biped_gait.dynamics import Dynamics
-from biped_gait.jit import kernels, model_vector
-from biped_gait.joints import SupportLeg
-from biped_gait.parameters import default_parameters
-from biped_gait.robot import load_robot
-from biped_gait.simulator import ContactMode, EventKind, HybridSimulator, SimulatorConfig
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.dynamics import Dynamics
+from biped_gait.model.jit import kernels, model_vector
+from biped_gait.model.joints import SupportLeg
+from biped_gait.model.robot import load_robot
+from biped_gait.sim.controller import ControllerGains, Setpoint, SetpointTrack, TrackingController
+from biped_gait.sim.simulator import ContactMode, EventKind, HybridSimulator, SimulatorConfig
 
 pytestmark = pytest.mark.skipif(kernels() is None, reason='compiled kernels unavailable (numba '
                                 'missing or BIPED_GAIT_JIT=0)')

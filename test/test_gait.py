@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from biped_gait.joints import JOINT_NAMES, Phase
+from biped_gait.model.joints import JOINT_NAMES, Phase
 
 
 def test_continuity_across_phase_and_step_boundaries(gait):
@@ -68,9 +68,9 @@ def test_swing_ankle_torque_zero_and_ds_ankles_zero(gait):
 
 def test_torques_reproduce_dynamics(gait):
     """B tau + J^T lambda = D theta'' + H + G along the cycle (both phases)."""
-    from biped_gait.joints import actuation_matrix, SupportLeg
-    from biped_gait.kinematics import swing_tip_jacobian
-    from biped_gait.gait import evaluate_step
+    from biped_gait.gait.gait import evaluate_step
+    from biped_gait.model.joints import actuation_matrix, SupportLeg
+    from biped_gait.model.kinematics import swing_tip_jacobian
     t = np.linspace(0.0, gait.step_duration, 141)
     ev = evaluate_step(gait, t)
     m = ev['motion']

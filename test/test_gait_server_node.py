@@ -48,10 +48,10 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from biped_gait.exceptions import BipedGaitError
-from biped_gait.parameters import AUTO, default_parameters, GaitParameters, PARAMETER_SPECS
-from biped_gait.robot import load_robot
+from biped_gait.gait.parameters import AUTO, default_parameters, GaitParameters, PARAMETER_SPECS
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.robot import load_robot
 from biped_gait.ros.conversions import read_stamp
-from biped_gait.synthesis import synthesize
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -35,8 +35,8 @@ def golden_path(robot_name: str) -> Path:
 
 
 def _current(robot=None) -> dict:
-    from biped_gait.parameters import default_parameters
-    from biped_gait.synthesis import synthesize
+    from biped_gait.gait.parameters import default_parameters
+    from biped_gait.gait.synthesis import synthesize
     report = synthesize(default_parameters(), robot).report.as_dict()
     return {**{k: report[k] for k in KEYS}, 'swing': report['swing'], 'hip': report['hip']}
 
@@ -101,7 +101,7 @@ def pinocchio_numbers(gait, robot):
     """Peak torque, friction ratio and DS margin of one step from pinocchio (5 kHz)."""
     pytest.importorskip('pinocchio')
     from helpers.planar_pinocchio import inverse_dynamics, PlanarBiped
-    from biped_gait.joints import JOINT_NAMES, Phase
+    from biped_gait.model.joints import JOINT_NAMES, Phase
     p = gait.parameters
     t = np.r_[np.linspace(0.0, p.single_support_duration - 1e-9, 3001),
               np.linspace(p.single_support_duration, gait.step_duration - 1e-9, 501)]
@@ -136,7 +136,7 @@ def test_dynamics_numbers_equal_pinocchio(current, pinocchio_numbers, key, toler
 
 
 if __name__ == '__main__' and '--regenerate' in sys.argv:
-    from biped_gait.robot import load_robot
+    from biped_gait.model.robot import load_robot
     for preset in ('paper', 'rabbit'):
         model = load_robot(preset)
         path = golden_path(model.name)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from biped_gait.hip import solve_hip
+from biped_gait.gait.hip import solve_hip
 
 
 @pytest.mark.parametrize('v1, v2', [(0.5, 0.5), (0.2, 0.9), (1.1, 0.1)])

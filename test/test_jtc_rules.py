@@ -18,7 +18,7 @@ from rclpy.serialization import deserialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from biped_gait.exceptions import InvalidParameterError
-from biped_gait.joints import JOINT_NAMES
+from biped_gait.model.joints import JOINT_NAMES
 from biped_gait.ros.conversions import (POINT_FIELDS, read_stamp, STREAM_PARAMETERS,
                                         TrajectoryTemplate)
 

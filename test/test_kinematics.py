@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from biped_gait.exceptions import InfeasibleGaitError
-from biped_gait.gait import step_motion
-from biped_gait.kinematics import leg_ik, leg_rates, points, unit
+from biped_gait.gait.gait import step_motion
+from biped_gait.model.kinematics import leg_ik, leg_rates, points, unit
 
 
 def test_fk_of_ik_over_the_step(gait, robot):

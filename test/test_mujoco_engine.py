@@ -44,18 +44,19 @@ tick (the 2 ms liftoff debounce keeps the events and the controller's mode clean
 import numpy as np
 import pytest
 
-from biped_gait.controller import SetpointTrack
-from biped_gait.dynamics import Dynamics
-from biped_gait.joints import SupportLeg
-from biped_gait.kinematics import points, unit_derivative
-from biped_gait.parameters import default_parameters
-from biped_gait.robot import load_robot, urdf_file
-from biped_gait.simulator import ContactMode, EventKind, HybridSimulator
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.dynamics import Dynamics
+from biped_gait.model.joints import SupportLeg
+from biped_gait.model.kinematics import points, unit_derivative
+from biped_gait.model.robot import load_robot, urdf_file
+from biped_gait.sim.controller import SetpointTrack
+from biped_gait.sim.simulator import ContactMode, EventKind, HybridSimulator
 
 mujoco = pytest.importorskip('mujoco')
 
-from biped_gait.mujoco_engine import build_model, MJ_JOINTS, MujocoSimulator  # noqa: E402, I100
+from biped_gait.sim.mujoco_engine import (  # noqa: E402, I100
+    build_model, MJ_JOINTS, MujocoSimulator)
 
 RATE = 500.0
 STEPS = 6

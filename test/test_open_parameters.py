@@ -5,8 +5,8 @@ from dataclasses import replace
 import pytest
 
 from biped_gait.exceptions import InvalidParameterError
-from biped_gait.open_parameters import candidates, MARGIN_TOLERANCE, SEARCH_RATE
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.open_parameters import candidates, MARGIN_TOLERANCE, SEARCH_RATE
+from biped_gait.gait.synthesis import synthesize
 
 
 @pytest.fixture(scope='module')

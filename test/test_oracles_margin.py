@@ -1,10 +1,10 @@
 """Oracle for the choice of V_h1, V_h2: a brute-force grid through the exact ZMP.
 
-The search in ``biped_gait/hip_velocity.py`` claims the pair (V_h1, V_h2) with the
+The search in ``biped_gait/gait/hip_velocity.py`` claims the pair (V_h1, V_h2) with the
 largest double-support ZMP margin. Here that margin is recomputed without the search's
 machinery: the double-support hip cubic (eqs 17, 19 corrected, 21, 23) is written out as
 a Hermite cubic, the leg angles and their derivatives come from the public inverse
-kinematics, and the ZMP from :func:`biped_gait.zmp.zmp_x` (which ``test_zmp.py`` checks
+kinematics, and the ZMP from :func:`biped_gait.model.zmp.zmp_x` (which ``test_zmp.py`` checks
 against the centre of pressure of pinocchio's contact forces). A pair counts only if
 every hip position of single and double support is within the leg reach of both tips.
 
@@ -18,13 +18,13 @@ across it). The grid's best is a lower bound of the true best, so "chosen >= gri
 import numpy as np
 import pytest
 
-from biped_gait.hip_velocity import MarginSearch, SEARCH_SAMPLES
-from biped_gait.kinematics import leg_ik, leg_rates
-from biped_gait.parameters import default_parameters, GaitParameters, PARAMETER_SPECS
-from biped_gait.robot import load_robot
-from biped_gait.swing import solve_swing
-from biped_gait.synthesis import synthesize
-from biped_gait.zmp import zmp_x
+from biped_gait.gait.hip_velocity import MarginSearch, SEARCH_SAMPLES
+from biped_gait.gait.parameters import default_parameters, GaitParameters, PARAMETER_SPECS
+from biped_gait.gait.swing import solve_swing
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.kinematics import leg_ik, leg_rates
+from biped_gait.model.robot import load_robot
+from biped_gait.model.zmp import zmp_x
 
 
 def _hermite(x0, v0, x1, v1, duration, t):

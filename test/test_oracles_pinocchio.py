@@ -17,7 +17,7 @@ pin = pytest.importorskip('pinocchio')
 from helpers.planar_pinocchio import (inverse_dynamics, PlanarBiped,  # noqa: E402, I100
                                       samples_state, SIDES)
 
-from biped_gait.joints import JOINT_NAMES, Phase  # noqa: E402, I100
+from biped_gait.model.joints import JOINT_NAMES, Phase  # noqa: E402, I100
 
 
 @pytest.fixture(scope='module')

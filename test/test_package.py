@@ -84,7 +84,7 @@ def _is_ros(name: str, ament: set) -> bool:
 def _code_files(core_only: bool = False) -> list:
     files = sorted((REPO / PACKAGE).rglob('*.py'))
     if core_only:
-        return [f for f in files if f.parent == REPO / PACKAGE]
+        return [f for f in files if not f.is_relative_to(REPO / PACKAGE / 'ros')]
     return files + sorted((REPO / 'launch').glob('*.py'))
 
 
@@ -170,7 +170,7 @@ def test_third_party_imports_are_requirements(distribution) -> None:
 
 
 def test_core_does_not_import_ros() -> None:
-    """Core modules (biped_gait/*.py) import no ROS package: ROS code is in biped_gait/ros/."""
+    """Core modules (biped_gait/ outside ros/) import no ROS package: ROS code is in ros/."""
     ament = _ament_packages()
     offenders = {str(path.relative_to(REPO)): sorted(n for n in _imports(path)
                                                      if _is_ros(n, ament))
@@ -229,10 +229,10 @@ def test_colcon_install_finds_its_share_dir(colcon_install: Path, tmp_path: Path
     """The installed modules import and find share/biped_gait through AMENT_PREFIX_PATH."""
     prefix = colcon_install / PACKAGE
     site = next((prefix / 'lib').glob('python3*/site-packages'))
-    assert (site / PACKAGE / 'robot.py').is_file()
+    assert (site / PACKAGE / 'model' / 'robot.py').is_file()
     env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(prefix))
     env.pop('BIPED_GAIT_SHARE', None)
-    code = ('import biped_gait.resources as r, biped_gait.robot as b; '
+    code = ('import biped_gait.resources as r, biped_gait.model.robot as b; '
             'print(r.__file__); print(r.share_dir()); print(b.load_robot().total_mass)')
     result = subprocess.run([sys.executable, '-c', code], cwd=tmp_path, env=env,
                             capture_output=True, text=True, timeout=60, check=False)

@@ -3,7 +3,7 @@
 from pathlib import Path
 import re
 
-from biped_gait.parameters import default_parameters, PARAMETER_SPECS
+from biped_gait.gait.parameters import default_parameters, PARAMETER_SPECS
 from biped_gait.ros.conversions import STREAM_PARAMETERS
 
 README = (Path(__file__).resolve().parent.parent / 'README.md').read_text()

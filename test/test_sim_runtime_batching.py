@@ -13,13 +13,13 @@ import pytest
 from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from biped_gait.joints import JOINT_NAMES
-from biped_gait.parameters import default_parameters
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.stream import GaitStream, PreparedGait, stamp_ns
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.joints import JOINT_NAMES
 from biped_gait.ros.biped_sim import StreamInbox, StreamMessage
-from biped_gait.sim_runtime import (LogRecord, RuntimeSettings, SimulationLoop, StartPermit,
-                                    StreamPoints, TickBatch, TickReport)
-from biped_gait.stream import GaitStream, PreparedGait, stamp_ns
-from biped_gait.synthesis import synthesize
+from biped_gait.sim.sim_runtime import (LogRecord, RuntimeSettings, SimulationLoop, StartPermit,
+                                        StreamPoints, TickBatch, TickReport)
 
 RATE = 500
 TICKS = 120

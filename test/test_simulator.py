@@ -16,14 +16,14 @@ and stream, RK4 at 2 kHz):
 import numpy as np
 import pytest
 
-from biped_gait.controller import (BlendedSetpoints, ControllerGains, Setpoint,
-                                   SetpointTrack, TrackingController)
-from biped_gait.dynamics import Dynamics
-from biped_gait.joints import actuation_matrix, SupportLeg
-from biped_gait.kinematics import swing_tip_jacobian
-from biped_gait.parameters import default_parameters
-from biped_gait.simulator import (ContactMode, EventKind, HybridSimulator, SimulatorConfig)
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.dynamics import Dynamics
+from biped_gait.model.joints import actuation_matrix, SupportLeg
+from biped_gait.model.kinematics import swing_tip_jacobian
+from biped_gait.sim.controller import (BlendedSetpoints, ControllerGains, Setpoint, SetpointTrack,
+                                       TrackingController)
+from biped_gait.sim.simulator import (ContactMode, EventKind, HybridSimulator, SimulatorConfig)
 
 RATE = 500.0           # control and stream rate [Hz], the node's default
 STEPS = 20

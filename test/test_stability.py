@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from biped_gait.controller import ControllerGains
-from biped_gait.parameters import default_parameters
-from biped_gait.stability import analyse, ReturnMap
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.sim.controller import ControllerGains
+from biped_gait.sim.stability import analyse, ReturnMap
 
 LOW = ControllerGains(kp=100.0, kd=20.0)     # too soft: the orbit is unstable
 

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from biped_gait.joints import Phase
-from biped_gait.parameters import GaitParameters
-from biped_gait.stream import (Blend, GaitStream, HOLD_SETTLE_TIME, PreparedGait, stamp_ns,
-                               stick_figure)
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.parameters import GaitParameters
+from biped_gait.gait.stream import (Blend, GaitStream, HOLD_SETTLE_TIME, PreparedGait, stamp_ns,
+                                    stick_figure)
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.joints import Phase
 
 RATE = 500
 FIELDS = ('positions', 'velocities', 'accelerations', 'efforts')

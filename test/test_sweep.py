@@ -1,4 +1,4 @@
-"""Parameter maps (biped_gait.sweep): executors agree, cells match synthesize, files, CLI."""
+"""Parameter maps (analysis.sweep): executors agree, cells match synthesize, files, CLI."""
 
 from concurrent.futures import ProcessPoolExecutor
 import csv
@@ -12,12 +12,12 @@ import sys
 import numpy as np
 import pytest
 
+from biped_gait.analysis.sweep import (axis_label, classify_failure, CSV_COLUMNS, evaluate_chunk,
+                                       FAILURE_CATEGORIES, FAILURE_LABELS, sweep, SweepResult)
 from biped_gait.exceptions import InvalidParameterError, UnknownParameterError
-from biped_gait.parameters import GaitParameters, PARAMETER_SPECS
-from biped_gait.robot import load_robot
-from biped_gait.sweep import (axis_label, classify_failure, CSV_COLUMNS, evaluate_chunk,
-                              FAILURE_CATEGORIES, FAILURE_LABELS, sweep, SweepResult)
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.parameters import GaitParameters, PARAMETER_SPECS
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.robot import load_robot
 
 REPO = Path(__file__).resolve().parent.parent
 X_NAME, Y_NAME = 'step_length', 'single_support_duration'

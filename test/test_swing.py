@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from biped_gait.exceptions import InfeasibleGaitError
-from biped_gait.swing import solve_swing
+from biped_gait.gait.swing import solve_swing
 
 CASES = [(0.72, 0.6, 0.05, 0.0), (0.5, 0.8, 0.08, 0.05), (0.3, 0.4, 0.02, -0.03),
          (1.0, 1.2, 0.15, 0.1)]

@@ -15,15 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from biped_gait import hip_velocity
-from biped_gait.gait import evaluate_step
-from biped_gait.hip_velocity import (DoubleSupportZmp, MarginSearch, nelder_mead,
-                                     optimise_hip_velocities)
-from biped_gait.jit import synthesis_kernels
-from biped_gait.parameters import default_parameters
-from biped_gait.robot import load_robot
-from biped_gait.swing import solve_swing
-from biped_gait.synthesis import synthesize
+from biped_gait.gait import hip_velocity
+from biped_gait.gait.gait import evaluate_step
+from biped_gait.gait.hip_velocity import (DoubleSupportZmp, MarginSearch, nelder_mead,
+                                          optimise_hip_velocities)
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.swing import solve_swing
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.jit import synthesis_kernels
+from biped_gait.model.robot import load_robot
 
 REFERENCE = Path(__file__).parent / 'data' / 'v_search_reference.json'
 

@@ -9,11 +9,11 @@ import pytest
 import yaml
 
 from biped_gait.exceptions import RobotModelError
-from biped_gait.joints import absolute_angles, JOINT_NAMES, joint_positions, SupportLeg
-from biped_gait.kinematics import points
-from biped_gait.robot import load_robot, RobotModel, urdf_file
-from biped_gait.urdf import (DEFAULT_HARDWARE_PLUGIN, generate_urdf, JOINT_LIMITS, JOINT_VELOCITY,
-                             link_frames, main)
+from biped_gait.model.joints import absolute_angles, JOINT_NAMES, joint_positions, SupportLeg
+from biped_gait.model.kinematics import points
+from biped_gait.model.robot import load_robot, RobotModel, urdf_file
+from biped_gait.model.urdf import (DEFAULT_HARDWARE_PLUGIN, generate_urdf, JOINT_LIMITS,
+                                   JOINT_VELOCITY, link_frames, main)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -39,11 +39,11 @@ def _joints(tree: ET.Element) -> dict:
 def test_checked_in_urdf_is_generated(robot: RobotModel) -> None:
     """urdf/<robot>.urdf is exactly what generate_urdf makes from the robot's YAML."""
     assert urdf_file(robot).read_text(encoding='utf-8') == generate_urdf(robot), (
-        f'{urdf_file(robot)} is stale: run `python -m biped_gait.urdf --robot NAME -o FILE`')
+        f'{urdf_file(robot)} is stale: run `python -m biped_gait.model.urdf --robot NAME -o FILE`')
 
 
 def test_cli_prints_the_urdf(robot: RobotModel, capsys: pytest.CaptureFixture) -> None:
-    """``python -m biped_gait.urdf`` prints generate_urdf(load_robot())."""
+    """``python -m biped_gait.model.urdf`` prints generate_urdf(load_robot())."""
     assert main([]) == 0
     assert capsys.readouterr().out == generate_urdf(load_robot())
 

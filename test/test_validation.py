@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from biped_gait.exceptions import InvalidParameterError, UnknownParameterError
-from biped_gait.parameters import GaitParameters, PARAMETER_SPECS, parse_value
-from biped_gait.synthesis import synthesize
+from biped_gait.gait.parameters import GaitParameters, PARAMETER_SPECS, parse_value
+from biped_gait.gait.synthesis import synthesize
 
 
 @pytest.mark.parametrize('name, value, fragment', [
@@ -198,7 +198,7 @@ def test_near_the_paper_gaits_satisfy_their_constraints(params, robot):
     At least a sixth of the 120 examples must be accepted, and every rejection names
     one of the parameters that were changed.
     """
-    from biped_gait.kinematics import points
+    from biped_gait.model.kinematics import points
     counts = {'accepted': 0, 'rejected': 0}
 
     @settings(max_examples=120, deadline=None, derandomize=True, database=None)

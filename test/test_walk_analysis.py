@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from biped_gait.parameters import default_parameters
-from biped_gait.robot import load_robot
-from biped_gait.synthesis import synthesize
-from biped_gait.walk_analysis import crop, planned_touchdowns, WalkRecord
+from biped_gait.analysis.walk_analysis import crop, planned_touchdowns, WalkRecord
+from biped_gait.gait.parameters import default_parameters
+from biped_gait.gait.synthesis import synthesize
+from biped_gait.model.robot import load_robot
 
 
 @pytest.mark.parametrize('rate', [500.0, 1000.0, 333.0])

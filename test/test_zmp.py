@@ -8,9 +8,9 @@ joint motion (``helpers/planar_pinocchio.py``).
 import numpy as np
 import pytest
 
-from biped_gait.gait import evaluate_step
-from biped_gait.joints import JOINT_NAMES, Phase
-from biped_gait.zmp import friction_ratio, segment_margin
+from biped_gait.gait.gait import evaluate_step
+from biped_gait.model.joints import JOINT_NAMES, Phase
+from biped_gait.model.zmp import friction_ratio, segment_margin
 
 
 def _step(gait, n=701):

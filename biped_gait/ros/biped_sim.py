@@ -2,8 +2,8 @@
 
 The node follows the ``joint_trajectory`` stream of the gait server (every control
 tick: the current setpoint plus look-ahead points, ``header.stamp`` = time of the
-first point) with :class:`~biped_gait.simulator.HybridSimulator` and
-:class:`~biped_gait.controller.TrackingController`: the Appendix's model (A1)-(A3)
+first point) with :class:`~biped_gait.sim.simulator.HybridSimulator` and
+:class:`~biped_gait.sim.controller.TrackingController`: the Appendix's model (A1)-(A3)
 with event-located touchdowns, impacts, double support and leg exchange, not a
 replay of the plan.
 
@@ -11,7 +11,7 @@ Time: with ``use_sim_time`` true (the launch file, the demo and the tests set it
 **the simulation owns time**: it publishes ``/clock`` (rosgraph_msgs/Clock) every
 control tick with the simulated time ``k / control_rate``, every message it publishes
 is stamped with it, and the bag's log times are simulated time too. It runs in
-lockstep with the stream (:mod:`biped_gait.sim_runtime`): a tick is integrated only
+lockstep with the stream (:mod:`biped_gait.sim.sim_runtime`): a tick is integrated only
 when setpoints beyond it have arrived, and the gait server (``use_sim_time`` true)
 sends each tick when ``/clock`` comes within its look-ahead of it, so neither waits
 for the other. ``real_time_factor`` paces simulated time against the wall clock
@@ -28,14 +28,14 @@ reference is never shifted). No ``/clock`` is published then.
 The simulation runs in a child process (own interpreter and core: inside the node
 it would share the GIL with the executor and the recorder's writer thread).
 Setpoints are interpolated at the simulator time with cubic Hermite splines from
-the streamed positions and velocities (:class:`~biped_gait.controller.SetpointTrack`).
+the streamed positions and velocities (:class:`~biped_gait.sim.controller.SetpointTrack`).
 The stream is subscribed raw and its bytes are handed to the child, which decodes them
 with numpy (:class:`StreamInbox`, :class:`TrajectoryDecoder`); the node's own messages
 are pre-serialised (:class:`MessageTemplate`, ``/clock`` by
 :class:`~biped_gait.ros.clock_source.ClockBytes`). On simulated time the child hands
 its ticks over in batches of up to ``publish_batch`` ticks, held at most 5 ms of wall
 time and always sent before the simulation waits for the stream
-(:class:`~biped_gait.sim_runtime.TickBatch`); the node still publishes every tick's
+(:class:`~biped_gait.sim.sim_runtime.TickBatch`); the node still publishes every tick's
 state and ``/clock``, in order. The node sets its own ROS clock from the ``/clock`` it
 publishes (:class:`~biped_gait.ros.clock_source.DrivenClock`) instead of receiving
 every tick back through rclpy's ``/clock`` subscription.
@@ -133,25 +133,25 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from biped_gait.bag import (BagWriter, DEFAULT_MAX_BAG_DURATION, DEFAULT_MAX_BAG_SIZE,
-                            encode_tf, TF_TYPE)
-from biped_gait.controller import ControllerGains
+from biped_gait.bag import (BagWriter, DEFAULT_MAX_BAG_DURATION, DEFAULT_MAX_BAG_SIZE, encode_tf,
+                            TF_TYPE)
 from biped_gait.exceptions import BagError, BipedGaitError
-from biped_gait.joints import JOINT_NAMES
-from biped_gait.robot import load_robot
+from biped_gait.model.joints import JOINT_NAMES
+from biped_gait.model.robot import load_robot
+from biped_gait.model.urdf import link_frames
 from biped_gait.ros import diagnostics
 from biped_gait.ros.clock_source import ClockBytes, DrivenClock
 from biped_gait.ros.diagnostics import BIPED_SIM_THRESHOLDS, SimulationHealth
 from biped_gait.ros.param_specs import NodeParameter
 from biped_gait.ros.recorder import (GraphRecorder, make_executor, MAX_BAG_DURATION_LIMIT,
                                      MAX_BAG_SIZE_LIMIT, spin_until_shutdown)
-from biped_gait.sim_runtime import (ClockMode, ClockRepeat, EventReport, Failure, FinalStats,
-                                    GainsUpdate, LogRecord, RateReport, Ready, ResetRequest,
-                                    RuntimeSettings, SimulationLoop, StartPermit, StreamPoints,
-                                    TickBatch, TickReport)
-from biped_gait.simulator import EventKind, SimEvent, SimState, SimulatorConfig
+from biped_gait.sim.controller import ControllerGains
+from biped_gait.sim.sim_runtime import (ClockMode, ClockRepeat, EventReport, Failure, FinalStats,
+                                        GainsUpdate, LogRecord, RateReport, Ready, ResetRequest,
+                                        RuntimeSettings, SimulationLoop, StartPermit, StreamPoints,
+                                        TickBatch, TickReport)
+from biped_gait.sim.simulator import EventKind, SimEvent, SimState, SimulatorConfig
 from biped_gait.thread_names import name_os_threads
-from biped_gait.urdf import link_frames
 
 #: Simulated time starts at the latest this long [s] after the node (recorder not ready).
 PERMIT_TIMEOUT = 30.0
@@ -267,7 +267,7 @@ PARAMETERS: Dict[str, NodeParameter] = {
     'robot': NodeParameter('paper', "robot model: 'paper', a name in config/robots/ or a "
                                     'YAML path'),
     'engine': NodeParameter('paper', "dynamics engine: 'paper' (the Appendix model, A1-A3) "
-                                     "or 'mujoco' (biped_gait.mujoco_engine, same robot file "
+                                     "or 'mujoco' (biped_gait.sim.mujoco_engine, same robot file "
                                      'and controller)', choices=ENGINES),
     **BIPED_SIM_THRESHOLDS,
 }

@@ -28,7 +28,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 from biped_gait.exceptions import InvalidParameterError
-from biped_gait.stream import Setpoints
+from biped_gait.gait.stream import Setpoints
 
 _STAMP = struct.Struct('<iI')
 #: Byte offset of header.stamp in a serialized message whose first field is a Header.
@@ -122,7 +122,7 @@ def time_msg(ns: int) -> Time:
 
 #: Fields of a JointTrajectoryPoint in message order: the values ``stream_fields`` takes.
 POINT_FIELDS = ('positions', 'velocities', 'accelerations', 'effort')
-# The Setpoints attribute (biped_gait.stream) that fills each field.
+# The Setpoints attribute (biped_gait.gait.stream) that fills each field.
 _SETPOINT_ATTRIBUTES = {'positions': 'positions', 'velocities': 'velocities',
                         'accelerations': 'accelerations', 'effort': 'efforts'}
 #: ``stamp_mode`` values: what ``header.stamp`` of a streamed message is, and when to use it.

@@ -32,13 +32,13 @@ import sys
 import time
 from typing import Dict, List, Optional
 
+from biped_gait.analysis.figures import write_figures
+from biped_gait.analysis.walk_analysis import crop, read_walk, summarize, write_walk_figures
 from biped_gait.exceptions import BipedGaitError
-from biped_gait.figures import write_figures
-from biped_gait.parameters import default_parameters, GaitParameters, read_parameter_file
+from biped_gait.gait.parameters import default_parameters, GaitParameters, read_parameter_file
+from biped_gait.gait.synthesis import synthesize
 from biped_gait.resources import config_path
-from biped_gait.stability import analyse
-from biped_gait.synthesis import synthesize
-from biped_gait.walk_analysis import crop, read_walk, summarize, write_walk_figures
+from biped_gait.sim.stability import analyse
 
 NODES = {'gait_server': 'biped_gait.ros.gait_server', 'biped_sim': 'biped_gait.ros.biped_sim'}
 

@@ -245,7 +245,7 @@ class SimulationHealth:
 
     A fall is an error until a reset request, an overrun (the simulation stopped) and a
     failed simulation process are errors for good, a lost stream is a warning until it
-    resumes. Events are :class:`biped_gait.simulator.SimEvent`; their kinds are compared
+    resumes. Events are :class:`biped_gait.sim.simulator.SimEvent`; their kinds are compared
     by value (``EventKind.FALL.value == 'fall'``), so that this module (and the recorder
     that uses it) does not import the simulator.
     """

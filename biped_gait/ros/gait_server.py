@@ -1,6 +1,6 @@
 """gait_server: gait synthesis as a parameterised ROS 2 service, streamed at a control rate.
 
-Parameters: every gait parameter of :data:`biped_gait.parameters.PARAMETER_SPECS`
+Parameters: every gait parameter of :data:`biped_gait.gait.parameters.PARAMETER_SPECS`
 (same names, units, ranges; defaults from ``config/gait.yaml``) and the read-only
 node parameters ``control_rate`` [Hz], ``horizon`` [points], ``frame_id``,
 ``autostart``, ``realtime_priority``, ``robot``, ``aux_rate``, ``stream_fields`` and
@@ -32,7 +32,7 @@ setpoint plus ``horizon`` look-ahead points), ``~/zmp`` and ``~/com``
 health, :mod:`biped_gait.ros.diagnostics`, thresholds ``diagnostics.*`` read-only).
 
 Time: with ``use_sim_time`` true the stream follows ``/clock`` (the simulator owns
-time, :mod:`biped_gait.sim_runtime`): tick 0 is the first clock received once
+time, :mod:`biped_gait.sim.sim_runtime`): tick 0 is the first clock received once
 ``joint_trajectory`` has a subscriber (so the simulator gets tick 0), tick ``k``
 is stamped ``t0 + k / control_rate`` on that clock and is sent as soon as the clock
 is within :meth:`GaitServer.lead_ticks` ticks (the horizon plus one) of it, so a
@@ -81,17 +81,16 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from biped_gait.exceptions import BipedGaitError
-from biped_gait.joints import JOINT_NAMES, Phase
-from biped_gait.parameters import (AUTO, default_parameters, GaitParameters,
-                                   PARAMETER_SPECS)
+from biped_gait.gait.parameters import AUTO, default_parameters, GaitParameters, PARAMETER_SPECS
+from biped_gait.gait.stream import GaitStream, PreparedGait, Setpoints, stamp_ns, stick_figure
+from biped_gait.gait.synthesis import SynthesisResult, synthesize
+from biped_gait.model.joints import JOINT_NAMES, Phase
+from biped_gait.model.robot import load_robot, RobotModel
+from biped_gait.model.urdf import generate_urdf
 from biped_gait.resources import urdf_path
-from biped_gait.robot import load_robot, RobotModel
 from biped_gait.ros import conversions, diagnostics
 from biped_gait.ros.clock_source import DrivenClock, read_clock
-from biped_gait.stream import GaitStream, PreparedGait, Setpoints, stamp_ns, stick_figure
-from biped_gait.synthesis import SynthesisResult, synthesize
 from biped_gait.thread_names import name_os_threads
-from biped_gait.urdf import generate_urdf
 
 #: Default look-ahead points per streamed message. 10 points are 20 ms at 500 Hz and
 #: 10 ms at 1 kHz: longer than the 3-15 ms stalls seen on these VMs, so a

@@ -28,7 +28,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from biped_gait.parameters import read_parameter_file
+from biped_gait.gait.parameters import read_parameter_file
 from biped_gait.resources import config_path
 
 

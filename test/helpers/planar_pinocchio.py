@@ -7,7 +7,7 @@ so they are locked (``buildReducedModel``): the model has 7 velocities
 (``left_foot``, ``right_foot``) stay at the tips.
 
 Nothing here calls the package's dynamics: only the documented joint conventions
-(``biped_gait/joints.py``: hip = theta_thigh - theta_torso, knee = theta_shank -
+(``biped_gait/model/joints.py``: hip = theta_thigh - theta_torso, knee = theta_shank -
 theta_thigh, all joints about +y, ROS x forward, z up) link the paper's absolute
 angles theta_1..theta_5 to this model. World frame: x forward, z up (the paper's y).
 """
@@ -17,8 +17,8 @@ from typing import Dict, Tuple
 import numpy as np
 import pinocchio as pin
 
-from biped_gait.joints import JOINT_NAMES
-from biped_gait.robot import RobotModel, urdf_file
+from biped_gait.model.joints import JOINT_NAMES
+from biped_gait.model.robot import RobotModel, urdf_file
 
 SIDES = ('left', 'right')
 #: Rows of a LOCAL_WORLD_ALIGNED frame Jacobian: linear x, linear z, angular y.
