@@ -34,8 +34,8 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 import yaml
 
-from biped_gait.ros.biped_sim import MessageTemplate, TrajectoryDecoder
 from biped_gait.ros.conversions import read_stamp
+from biped_gait.ros.wire import MessageTemplate, TrajectoryDecoder
 
 REPO = Path(__file__).resolve().parent.parent
 RATE = 500.0
@@ -496,12 +496,9 @@ def test_stream_loss_holds_and_resumes(procs) -> None:
         os.killpg(server.pid, signal.SIGKILL)
         server.wait(timeout=5)
         listener.wait_for_count('stream_lost', 1, WAIT, [sim])
-        with listener.lock:
-            lost_at = listener.clock[-1]
+        lost_at = int(listener.events_of(('stream_lost',))[0]['stamp_ns'])
         # Simulated time goes on in the hold; wait for 1 s of it, then look at the rates.
-        end = time.monotonic() + WAIT
-        while time.monotonic() < end and listener.clock[-1] < lost_at + 10 ** 9:
-            time.sleep(0.05)
+        listener.wait_for_clock(lost_at + 10 ** 9, WAIT, [sim])
         with listener.lock:
             held = list(listener.states[-50:])
         speeds = [np.abs(deserialize_message(d, JointState).velocity).max() for _, d in held]

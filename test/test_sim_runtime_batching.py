@@ -17,7 +17,7 @@ from biped_gait.gait.parameters import default_parameters
 from biped_gait.gait.stream import GaitStream, PreparedGait, stamp_ns
 from biped_gait.gait.synthesis import synthesize
 from biped_gait.model.joints import JOINT_NAMES
-from biped_gait.ros.biped_sim import StreamInbox, StreamMessage
+from biped_gait.ros.sim_process import StreamInbox, StreamMessage
 from biped_gait.sim.sim_runtime import (LogRecord, RuntimeSettings, SimulationLoop, StartPermit,
                                         StreamPoints, TickBatch, TickReport)
 

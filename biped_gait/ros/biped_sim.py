@@ -106,9 +106,6 @@ setpoint, e.g. after a fall.
 
 import math
 import multiprocessing
-import os
-import signal
-import struct
 import sys
 import threading
 import time
@@ -126,7 +123,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
@@ -145,12 +142,13 @@ from biped_gait.ros.diagnostics import BIPED_SIM_THRESHOLDS, SimulationHealth
 from biped_gait.ros.param_specs import NodeParameter
 from biped_gait.ros.recorder import (GraphRecorder, make_executor, MAX_BAG_DURATION_LIMIT,
                                      MAX_BAG_SIZE_LIMIT, spin_until_shutdown)
-from biped_gait.sim.controller import ControllerGains
-from biped_gait.sim.sim_runtime import (ClockMode, ClockRepeat, EventReport, Failure, FinalStats,
+from biped_gait.ros.sim_process import (controller_gains, every_ticks, runtime_settings,
+                                        StreamMessage, worker)
+from biped_gait.ros.wire import MessageTemplate, stamp_header
+from biped_gait.sim.sim_runtime import (ClockRepeat, EventReport, Failure, FinalStats,
                                         GainsUpdate, LogRecord, RateReport, Ready, ResetRequest,
-                                        RuntimeSettings, SimulationLoop, StartPermit, StreamPoints,
-                                        TickBatch, TickReport)
-from biped_gait.sim.simulator import EventKind, SimEvent, SimState, SimulatorConfig
+                                        StartPermit, TickBatch, TickReport)
+from biped_gait.sim.simulator import EventKind, SimEvent, SimState
 from biped_gait.thread_names import name_os_threads
 
 #: Simulated time starts at the latest this long [s] after the node (recorder not ready).
@@ -273,354 +271,9 @@ PARAMETERS: Dict[str, NodeParameter] = {
 }
 
 
-class MessageTemplate:
-    """Serialised messages of one type and fixed layout, filled from numpy (hot path).
-
-    The layout comes from rclpy's own serialiser: the message is serialised with
-    distinct sentinel values in its ``count`` float64 fields (in field order), whose
-    byte offsets are then looked up; :meth:`build` copies the bytes, writes the
-    values and ``header.stamp`` (the first field). The constructor checks the result
-    with ``deserialize_message``. About 3 us per message instead of ~35 us.
-
-    Args:
-        msg: a message whose first ``count`` float64 values (in serialisation order)
-            are to be filled; its other fields are fixed.
-        count: number of values.
-
-    Raises:
-        RuntimeError: the layout cannot be determined.
-    """
-
-    def __init__(self, msg: Any, count: int) -> None:
-        self.msg_type = type(msg)
-        self.type_name = _type_name(self.msg_type)
-        sentinels = 1.0e9 + 0.123456789 + np.arange(count)
-        data = serialize_message(self._filled(msg, sentinels))
-        offsets = []
-        for value in sentinels:
-            key = struct.pack('<d', float(value))
-            offset = data.find(key)
-            if offset < 0 or data.find(key, offset + 1) >= 0 or (offset - 4) % 8:
-                raise RuntimeError(f'cannot template {self.type_name}')
-            offsets.append(offset)
-        self.size = _exact_size(data, msg)
-        width = 4 + 8 * -(-(len(data) - 4) // 8)
-        self._buffer = np.zeros(width, dtype=np.uint8)
-        self._buffer[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-        self._index = (np.array(offsets) - 4) // 8
-        check = np.linspace(-3.0, 3.0, count)
-        expected = self._filled(msg, check)
-        _stamp(expected, 1_234 * _NS + 5)
-        # Compare messages, not bytes: CDR padding bytes are not initialised by rclpy.
-        if deserialize_message(self.build(1_234 * _NS + 5, check), self.msg_type) != expected:
-            raise RuntimeError(f'template of {self.type_name} does not round-trip')
-
-    @staticmethod
-    def _filled(msg: Any, values: np.ndarray) -> Any:
-        """A copy of ``msg`` with its float64 fields set from ``values`` in order."""
-        out = deserialize_message(serialize_message(msg), type(msg))
-        it = iter(values.tolist())
-        _fill(out, it)
-        return out
-
-    def build(self, stamp_ns: int, values: np.ndarray) -> bytes:
-        """Serialised message with ``values`` and ``header.stamp`` = ``stamp_ns``."""
-        buffer = self._buffer.copy()
-        buffer[4:].view('<f8')[self._index] = values
-        struct.pack_into('<iI', buffer, 4, *divmod(int(stamp_ns), _NS))
-        return buffer[:self.size].tobytes()
-
-
-def _exact_size(data: bytes, msg: Any) -> int:
-    """Length of ``data`` without trailing alignment padding after the last field.
-
-    rclpy's serialiser can leave up to 4 bytes of padding after a message ending in an
-    empty sequence; strict CDR readers (rosbags) reject those bytes, so they are cut
-    while the shorter buffer still deserialises to the same message.
-    """
-    size = len(data)
-    while size > 8:
-        try:
-            if deserialize_message(data[:size - 4], type(msg)) != deserialize_message(
-                    data, type(msg)):
-                break
-        except Exception:  # a truncated buffer is rejected by the deserialiser
-            break
-        size -= 4
-    return size
-
-
-def _type_name(msg_type: Any) -> str:
-    module = msg_type.__module__.split('.')
-    return f'{module[0]}/{module[1]}/{msg_type.__name__}'
-
-
-def _fill(msg: Any, values: Any) -> bool:
-    """Set the float64 fields of ``msg`` (depth first, serialisation order) from ``values``."""
-    for name, kind in msg.get_fields_and_field_types().items():
-        value = getattr(msg, name)
-        if kind == 'double':
-            try:
-                setattr(msg, name, next(values))
-            except StopIteration:
-                return False
-        elif kind.startswith('sequence<double'):
-            n = len(value)
-            taken = []
-            for _ in range(n):
-                try:
-                    taken.append(next(values))
-                except StopIteration:
-                    break
-            setattr(msg, name, taken + list(value)[len(taken):])
-            if len(taken) < n:
-                return False
-        elif hasattr(value, 'get_fields_and_field_types'):
-            if not _fill(value, values):
-                return False
-    return True
-
-
-class TrajectoryDecoder:
-    """Decode serialised (CDR) ``trajectory_msgs/JointTrajectory`` messages into arrays.
-
-    A raw subscription plus this decoder costs a few microseconds per message where
-    rclpy's deserialisation of an 11-point message costs ~160 us (Python objects per
-    point). The byte layout (offsets of every double and stamp) is derived by walking
-    the CDR once and cached; a message is decoded from the cache when its length and
-    every sequence length at the cached offsets agree, else the layout is derived
-    again. ``test/test_biped_sim_node.py`` checks it against ``serialize_message``.
-    """
-
-    def __init__(self) -> None:
-        self._layout: Optional[Dict[str, Any]] = None
-
-    @staticmethod
-    def _walk(data: bytes) -> Dict[str, Any]:
-        """Derive the layout of one message (raises ValueError if malformed)."""
-        u32 = struct.Struct('<I')
-        offset = 4                                    # after the encapsulation header
-
-        def align(off: int, size: int) -> int:
-            return off + (-(off - 4)) % size
-
-        def read_u32(off: int) -> Tuple[int, int]:
-            off = align(off, 4)
-            return u32.unpack_from(data, off)[0], off + 4
-
-        def read_string(off: int) -> Tuple[str, int]:
-            size, off = read_u32(off)
-            return data[off:off + size - 1].decode('utf-8'), off + size
-
-        offset += 8                                   # header.stamp (sec, nanosec)
-        _, offset = read_string(offset)               # header.frame_id
-        count, offset = read_u32(offset)
-        names = []
-        for _ in range(count):
-            name, offset = read_string(offset)
-            names.append(name)
-        points, offset = read_u32(offset)
-        fields = [[] for _ in range(4)]              # double indices per field
-        lengths = []                                  # (byte offset, length) of sequences
-        times = []
-        for _ in range(points):
-            for field in fields:
-                n, offset = read_u32(offset)
-                lengths.append((offset - 4, n))
-                if n:                                 # no padding before an empty sequence
-                    offset = align(offset, 8)
-                field.append((offset - 4) // 8 + np.arange(n))
-                offset += 8 * n
-            offset = align(offset, 4)
-            times.append(offset)
-            offset += 8
-        if offset > len(data):
-            raise ValueError('truncated JointTrajectory')
-        full = [points > 0 and all(len(index) == len(names) for index in field)
-                for field in fields]
-        return {'size': len(data), 'names': tuple(names),
-                'fields': [np.stack(field) if ok else None for field, ok in zip(fields, full)],
-                'lengths': np.array([o // 4 for o, _ in lengths], dtype=np.intp),
-                'counts': np.array([n for _, n in lengths], dtype=np.uint32),
-                'times': np.array(times, dtype=np.intp) // 4}
-
-    def decode(self, data: bytes) -> Tuple[int, Tuple[str, ...], np.ndarray, List[np.ndarray]]:
-        """(header stamp [ns], joint names, point times [ns] (N,), [pos, vel, acc, eff]).
-
-        Each array is (N, joints), or None for a field some point leaves empty.
-
-        Raises:
-            ValueError: a malformed message.
-        """
-        layout = self._layout
-        words = np.frombuffer(data, dtype='<u4', count=len(data) // 4)
-        if (layout is None or layout['size'] != len(data)
-                or (words[layout['lengths']] != layout['counts']).any()):
-            try:
-                layout = self._layout = self._walk(data)
-            except (struct.error, UnicodeDecodeError, IndexError) as err:
-                raise ValueError(f'malformed JointTrajectory: {err}') from err
-        doubles = np.frombuffer(data, dtype='<f8', count=(len(data) - 4) // 8, offset=4)
-        stamp = int(words[1]) * _NS + int(words[2])
-        t = layout['times']
-        times = stamp + words[t].astype(np.int64) * _NS + words[t + 1]
-        arrays = [None if index is None else doubles[index] for index in layout['fields']]
-        return stamp, layout['names'], times, arrays
-
-
 def _quaternion_y(angle: float) -> Tuple[float, float, float, float]:
     """(x, y, z, w) of a rotation by ``angle`` [rad] about +y."""
     return 0.0, math.sin(0.5 * angle), 0.0, math.cos(0.5 * angle)
-
-
-def _stamp(msg: Any, ns: int) -> None:
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), _NS)
-
-
-class StreamMessage:
-    """A streamed ``joint_trajectory`` message as received (raw CDR), for the child process.
-
-    Bytes pickle for the pipe at the cost of a copy, where decoded arrays cost a
-    pickle each; :class:`StreamInbox` decodes them in the simulation process.
-
-    Attributes:
-        data: the serialised JointTrajectory.
-        received: ``time.monotonic()`` when the node received it [s].
-    """
-
-    __slots__ = ('data', 'received')
-
-    def __init__(self, data: bytes, received: float) -> None:
-        self.data = data
-        self.received = received
-
-    def __reduce__(self) -> tuple:
-        return StreamMessage, (self.data, self.received)
-
-
-class StreamInbox:
-    """The simulation process's inbox: :class:`StreamMessage` s come out as StreamPoints.
-
-    Decodes with :class:`TrajectoryDecoder` and orders the joints as JOINT_NAMES; a
-    message that cannot be used is dropped with a warning (one per
-    :data:`WARNING_PERIOD` s per kind) sent as a :class:`LogRecord`, and comes out as
-    None (the loop ignores it). Other messages pass unchanged.
-
-    Args:
-        inbox: the queue from the node (``get(timeout)``, ``get_nowait()``).
-        send: sends a message to the node.
-    """
-
-    WARNING_PERIOD = 5.0
-
-    def __init__(self, inbox: Any, send: Any) -> None:
-        self._inbox = inbox
-        self._send = send
-        self._decoder = TrajectoryDecoder()
-        self._names: Optional[Tuple[str, ...]] = None
-        self._index: Optional[List[int]] = None
-        self._warned: Dict[str, float] = {}
-
-    def get(self, timeout: Optional[float] = None) -> Any:
-        """The next message (waiting up to ``timeout`` [s]; queue.Empty if none)."""
-        return self._convert(self._inbox.get(timeout=timeout))
-
-    def get_nowait(self) -> Any:
-        """The next message if there is one (else queue.Empty)."""
-        return self._convert(self._inbox.get_nowait())
-
-    def _warn(self, kind: str, text: str) -> None:
-        now = time.monotonic()
-        if now - self._warned.get(kind, -math.inf) >= self.WARNING_PERIOD:
-            self._warned[kind] = now
-            self._send(LogRecord('warning', text))
-
-    def _convert(self, message: Any) -> Any:
-        if not isinstance(message, StreamMessage):
-            return message
-        try:
-            _, names, times, (pos, vel, acc, eff) = self._decoder.decode(message.data)
-        except ValueError as err:
-            self._warn('malformed', f'joint_trajectory ignored: {err}')
-            return None
-        if names != self._names:
-            missing = [j for j in JOINT_NAMES if j not in names]
-            if missing:
-                self._warn('names', f'joint_trajectory lacks {missing}: ignored')
-                return None
-            self._names, self._index = names, [names.index(j) for j in JOINT_NAMES]
-        if pos is None or vel is None or not len(times):
-            self._warn('fields', 'joint_trajectory points need positions and velocities for '
-                                 'every joint: ignored')
-            return None
-        index = self._index
-        pos, vel = pos[:, index], vel[:, index]
-        acc = np.zeros_like(pos) if acc is None else acc[:, index]
-        eff = None if eff is None else eff[:, index]
-        return StreamPoints(times, pos, vel, acc, eff, message.received)
-
-
-def _worker(settings: RuntimeSettings, inbox: Any, conn: Any, stop: Any) -> None:
-    """Entry point of the simulation process (``multiprocessing``, spawn start method)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)     # the node coordinates the shutdown
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    parent = os.getppid()
-    threading.Thread(target=_orphan_watch, args=(parent,), name='orphan_watch',
-                     daemon=True).start()
-    name_os_threads()
-    try:
-        loop = SimulationLoop(settings, StreamInbox(inbox, conn.send), conn.send, stop)
-        conn.send(Ready())
-        loop.run()
-        conn.send(FinalStats(dict(loop.stats, steps=loop.sim.steps)))
-    except (EOFError, BrokenPipeError, OSError):
-        pass                                         # the node is gone
-    except Exception:                                # noqa: B902 -- report, then end
-        try:
-            conn.send(Failure(traceback.format_exc()))
-        except (BrokenPipeError, OSError):
-            pass
-
-
-def _orphan_watch(parent: int) -> None:
-    """End the simulation process when the node's process is gone (e.g. SIGKILL-ed)."""
-    while os.getppid() == parent:
-        time.sleep(0.5)
-    os._exit(0)
-
-
-def _every(rate: float, value: float) -> int:
-    """Ticks between publications at ``value`` [Hz] for a control ``rate`` (0: every tick)."""
-    return 1 if value <= 0 else max(int(round(rate / float(value))), 1)
-
-
-def _gains(p: Dict[str, Any]) -> ControllerGains:
-    return ControllerGains(kp=float(p['kp']), kd=float(p['kd']),
-                           torque_limit=float(p['torque_limit']))
-
-
-def runtime_settings(p: Dict[str, Any], use_sim_time: bool) -> RuntimeSettings:
-    """The simulation runtime's settings from the node's parameter values."""
-    rate = float(p['control_rate'])
-    return RuntimeSettings(
-        clock_mode=ClockMode.SIM if use_sim_time else ClockMode.WALL,
-        real_time_factor=float(p['real_time_factor']), control_rate=rate,
-        integrator_step=float(p['integrator_step']),
-        stream_timeout=float(p['lockstep_timeout'] if use_sim_time else p['stream_timeout']),
-        stream_delay=float(p['stream_delay']), max_lag=float(p['max_lag']),
-        start_delay=float(p['start_delay']), hold_time_constant=float(p['hold_time_constant']),
-        resume_blend=float(p['resume_blend']),
-        snapshot_every=min(_every(rate, p['tf_rate']), _every(rate, p['aux_rate'])),
-        publish_batch=int(p['publish_batch']),
-        tick_sleep=float(p['tick_sleep']), robot=str(p['robot']), engine=str(p['engine']),
-        gains=_gains(p),
-        simulator=SimulatorConfig(
-            integrator_step=float(p['integrator_step']),
-            friction_coefficient=float(p['friction_coefficient']),
-            fall_hip_height=float(p['fall_hip_height']),
-            fall_torso_tilt=float(p['fall_torso_tilt']),
-            scrape_clearance=float(p['scrape_clearance']),
-            contact_tolerance=float(p['contact_tolerance'])))
 
 
 class BipedSim(Node):
@@ -652,8 +305,8 @@ class BipedSim(Node):
         self._now_ns = 0                             # ROS time of the last tick [ns]
         self._rate = float(p['control_rate'])
         self._frame = str(p['frame_id'])
-        self._tf_every = _every(self._rate, p['tf_rate'])
-        self._aux_every = _every(self._rate, p['aux_rate'])
+        self._tf_every = every_ticks(self._rate, p['tf_rate'])
+        self._aux_every = every_ticks(self._rate, p['aux_rate'])
         self._received = 0
         self._stats: Dict[str, Any] = {}
         self._recorder = None
@@ -693,7 +346,7 @@ class BipedSim(Node):
         self._conn, child = context.Pipe(duplex=False)
         self._inbox = context.Queue()
         self._stop = context.Event()
-        self._process = context.Process(target=_worker,
+        self._process = context.Process(target=worker,
                                         args=(settings, self._inbox, child, self._stop),
                                         name='biped_sim_dynamics', daemon=True)
         self._process.start()
@@ -742,7 +395,7 @@ class BipedSim(Node):
         if self._declaring:
             return SetParametersResult(successful=True)
         self._p.update(changes)
-        self._send(GainsUpdate(_gains(self._p)))
+        self._send(GainsUpdate(controller_gains(self._p)))
         return SetParametersResult(successful=True)
 
     def _send(self, message: tuple) -> None:
@@ -1010,7 +663,7 @@ class BipedSim(Node):
             msg = TFMessage()
             for ns, parent, child, xyz, quat in transforms:
                 t = TransformStamped()
-                _stamp(t, ns)
+                stamp_header(t, ns)
                 t.header.frame_id, t.child_frame_id = parent, child
                 t.transform.translation.x, t.transform.translation.y, \
                     t.transform.translation.z = xyz
@@ -1023,7 +676,7 @@ class BipedSim(Node):
                         t_now: float) -> DiagnosticArray:
         """One status per event; ``now`` [ns] is the ROS time of simulator time ``t_now``."""
         msg = DiagnosticArray()
-        _stamp(msg, now)
+        stamp_header(msg, now)
         for event in events:
             stamp = now + int(round((event.time - t_now) * _NS))
             values = [KeyValue(key='kind', value=event.kind.value),
