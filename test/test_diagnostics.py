@@ -21,6 +21,7 @@ import time
 from typing import Any, Dict, Iterator, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from helpers.blocked_writer import BlockedWriter
 from helpers.spinning import BackgroundSpin
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
@@ -32,7 +33,6 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 import yaml
 
-from biped_gait.bag import BagWriter
 from biped_gait.model.robot import load_robot
 from biped_gait.ros.biped_sim import PARAMETERS
 from biped_gait.ros.diagnostics import (BIPED_SIM_THRESHOLDS, GAIT_SERVER_THRESHOLDS,
@@ -440,19 +440,6 @@ def test_lateness_above_the_threshold_warns_on_a_wall_clock_stream(scenario) -> 
 
 
 # -- the recorder's thresholds (in-process: a blocked writer drops deterministically) -------
-class _BlockedWriter(BagWriter):
-    """A BagWriter whose write() waits until ``release`` is set (a stuck disk)."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.release = threading.Event()
-
-    def write(self, *args: Any, **kwargs: Any) -> None:
-        """Wait for ``release`` (bounded), then write."""
-        assert self.release.wait(timeout=60)
-        super().write(*args, **kwargs)
-
-
 @pytest.mark.ros
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize('warn, error', [(0, None), (0, 10), (100_000, None),
@@ -468,7 +455,7 @@ def test_recorder_level_follows_the_dropped_thresholds(tmp_path: Path, warn: int
     rclpy.init(context=context, domain_id=_domain(3))
     try:
         node = Node('drop_test', context=context)
-        writer = _BlockedWriter(tmp_path / 'bag')
+        writer = BlockedWriter(tmp_path / 'bag')
         recorder = GraphRecorder(node, writer, include=['/none'], queue_size=1,
                                  dropped_warn=warn, dropped_error=error)
         data = serialize_message(String(data='x'))

@@ -18,6 +18,7 @@ import threading
 import time
 from typing import Any, Dict, Iterator, List
 
+from helpers.blocked_writer import BlockedWriter
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import pytest
@@ -460,19 +461,6 @@ def test_default_clock_follows_sim_time(tmp_path: Path,
     assert [(t, m.data) for t, m in got['/bench/sim']] == [(sim_ns, str(i)) for i in range(5)]
 
 
-class _BlockedWriter(BagWriter):
-    """A BagWriter whose write() waits until ``release`` is set (a stuck disk)."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.release = threading.Event()
-
-    def write(self, *args: Any, **kwargs: Any) -> None:
-        """Wait for ``release`` (bounded), then write."""
-        assert self.release.wait(timeout=60)
-        super().write(*args, **kwargs)
-
-
 @pytest.mark.timeout(120)
 def test_full_queue_drops_and_counts(tmp_path: Path) -> None:
     """With a 1-message queue and a stuck writer, a burst loses messages; each is counted."""
@@ -486,7 +474,7 @@ def test_full_queue_drops_and_counts(tmp_path: Path) -> None:
     context = _context(3)
     try:
         node = Node('queue_test', context=context)
-        writer = _BlockedWriter(tmp_path / 'burst')
+        writer = BlockedWriter(tmp_path / 'burst')
         recorder = GraphRecorder(node, writer, include=['/none'], queue_size=1)
         data = serialize_message(String(data='x' * 100))
         queued = sum(recorder.write_direct('/burst', 'std_msgs/msg/String', data, T0 + i)
