@@ -20,6 +20,7 @@ from typing import Any, Dict, Iterator, List, Optional, Tuple
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
+from helpers.processes import kill_groups, output
 from helpers.spinning import BackgroundSpin
 from mcap.reader import make_reader
 import numpy as np
@@ -92,21 +93,7 @@ class Processes:
 
     def kill_all(self) -> None:
         """SIGKILL every process still running (its whole group)."""
-        for process in self.started:
-            if process.poll() is None:
-                try:
-                    os.killpg(process.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                process.wait(timeout=5)
-            process.log.close()
-
-
-def output(process: subprocess.Popen) -> str:
-    """Everything the process printed so far."""
-    process.log.flush()
-    process.log.seek(0)
-    return process.log.read()
+        kill_groups(self.started, timeout=5)
 
 
 @pytest.fixture

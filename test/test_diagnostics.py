@@ -22,6 +22,7 @@ from typing import Any, Dict, Iterator, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from helpers.blocked_writer import BlockedWriter
+from helpers.processes import kill_groups, output
 from helpers.spinning import BackgroundSpin
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
@@ -90,21 +91,7 @@ class Processes:
 
     def kill_all(self) -> None:
         """SIGKILL every process still running (its whole group)."""
-        for process in self.started:
-            if process.poll() is None:
-                try:
-                    os.killpg(process.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                process.wait(timeout=10)
-            process.log.close()
-
-
-def output(process: subprocess.Popen) -> str:
-    """Everything the process printed so far."""
-    process.log.flush()
-    process.log.seek(0)
-    return process.log.read()
+        kill_groups(self.started, timeout=10)
 
 
 class Listener:
