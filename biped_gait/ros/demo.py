@@ -216,11 +216,13 @@ def run(args: argparse.Namespace) -> int:
                               startup_timeout=args.stall_timeout)
         if outcome.failure:
             failures.append(outcome.failure)
-        else:                          # the last double support, recorded
+        else:
+            # Until the last double support is recorded. The driver may have joined after
+            # the first touchdowns (the simulator does not wait for it): its N-th is at
+            # or after the walk's N-th, so this waits at least long enough.
             touchdowns = [e for e in outcome.events if e.get('kind') == 'touchdown']
             end = int(touchdowns[args.steps - 1]['stamp_ns']) * 1e-9 + \
                 planned.gait.parameters.double_support_duration
-            clock['analysed_until_s'] = round(end, 9)
             driver.wait_clock(end + 0.05 - driver.now())
         simulated = driver.now()
         clock['simulated_time_s'] = round(simulated, 6)
@@ -237,7 +239,7 @@ def run(args: argparse.Namespace) -> int:
         if code not in (0, None, -signal.SIGINT):
             failures.append(f'{name} exited with code {code}; see {procs.logs / name}.log')
     summary = _analyse(run_dir, bag_dir, planned, params, args, failures,
-                       clock.get('analysed_until_s'))
+                       walked=not failures)
     summary.update(clock)
     summary['wall_time_s'] = round(time.monotonic() - wall, 2)
     summary['peak_rss_mb'] = peak_rss
@@ -253,7 +255,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _analyse(run_dir: Path, bag_dir: Path, planned, params, args, failures: List[str],
-             end: Optional[float]) -> Dict[str, object]:
+             walked: bool) -> Dict[str, object]:
+    """Figures and summary of the run.
+
+    A walk that ``walked`` is analysed up to the end of its ``args.steps``-th double
+    support, found in the bag's own (complete) events.
+    """
     write_figures(planned.gait, run_dir / 'figures')
     plan = planned.report.as_dict()
     try:
@@ -261,9 +268,14 @@ def _analyse(run_dir: Path, bag_dir: Path, planned, params, args, failures: List
     except (OSError, ValueError) as err:
         failures.append(f'cannot read the bag {bag_dir}: {err}')
         return {'plan': plan}
-    if end is not None:
+    end = None
+    stamps = sorted(int(e['stamp_ns']) for e in record.events
+                    if e.get('kind') == 'touchdown' and 'stamp_ns' in e)
+    if walked and len(stamps) >= args.steps:
+        end = stamps[args.steps - 1] * 1e-9 + planned.gait.parameters.double_support_duration
         record = crop(record, end)
     summary = summarize(record, planned.gait.robot, params.friction_coefficient)
+    summary['analysed_until_s'] = None if end is None else round(end, 9)
     summary['plan'] = {k: plan[k] for k in ('stability_margin', 'mean_speed', 'T_m', 'V_h1',
                                             'V_h2', 'peak_joint_torque', 'max_friction_ratio',
                                             'cost_of_transport')}
