@@ -554,9 +554,17 @@ class GaitServer(Node):
             return chunk
 
     def _locate(self, tick: int) -> Tuple['_Chunk', int]:
-        """The chunk holding ``tick`` and the row in it (drops chunks already sent)."""
+        """The chunk holding ``tick`` and the row in it (drops chunks already sent).
+
+        Always the oldest chunk of the ring: when it ran dry, the chunk that
+        :meth:`_produce` returns here may be a later one than ``tick`` needs (the
+        producer thread may have built the next one first, under the same lock).
+        """
         while True:
-            chunk = self._ring[0] if self._ring else self._produce()
+            if not self._ring:
+                self._produce()
+                continue
+            chunk = self._ring[0]
             if tick < chunk.first + CHUNK_TICKS:
                 return chunk, tick - chunk.first
             self._ring.popleft()
