@@ -32,7 +32,7 @@ from biped_gait.bag import (bag_files, BagWriter, Compression, encode_tf, full_d
                             iter_flushed_messages, qos_profile, qos_profiles_yaml, TF_TYPE)
 from biped_gait.bag import writer as writer_module
 from biped_gait.bag.msgdefs import dependencies, nested_types, PRIMITIVE_TYPES, SEPARATOR
-from biped_gait.bag.writer import normalize_qos_profiles
+from biped_gait.bag.qos import normalize_qos_profiles
 from biped_gait.exceptions import BagError
 
 T0 = 1_700_000_000_000_000_000  # [ns since the epoch]
