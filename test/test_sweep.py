@@ -1,4 +1,4 @@
-"""Parameter maps (analysis.sweep): executors agree, cells match synthesize, files, CLI."""
+"""Parameter maps (analysis.sweep*): executors agree, cells match synthesize, files, CLI."""
 
 from concurrent.futures import ProcessPoolExecutor
 import csv
@@ -12,8 +12,10 @@ import sys
 import numpy as np
 import pytest
 
-from biped_gait.analysis.sweep import (axis_label, classify_failure, CSV_COLUMNS, evaluate_chunk,
-                                       FAILURE_CATEGORIES, FAILURE_LABELS, sweep, SweepResult)
+from biped_gait.analysis.sweep import CSV_COLUMNS, evaluate_chunk, sweep, SweepResult
+from biped_gait.analysis.sweep_failures import (classify_failure, FAILURE_CATEGORIES,
+                                                FAILURE_LABELS)
+from biped_gait.analysis.sweep_png import axis_label
 from biped_gait.exceptions import InvalidParameterError, UnknownParameterError
 from biped_gait.gait.parameters import GaitParameters, PARAMETER_SPECS
 from biped_gait.gait.synthesis import synthesize

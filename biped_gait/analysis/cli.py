@@ -11,7 +11,7 @@ from typing import List, Optional
 
 from biped_gait.analysis.command_line import add_parameter_arguments, parameters_from_args
 from biped_gait.analysis.figures import write_figures
-from biped_gait.analysis.sweep import add_sweep_parser
+from biped_gait.analysis.sweep_cli import add_sweep_parser
 from biped_gait.exceptions import BipedGaitError
 from biped_gait.gait.parameters import PARAMETER_SPECS
 from biped_gait.gait.synthesis import GaitReport, synthesize
