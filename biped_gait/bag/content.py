@@ -12,7 +12,7 @@ texts of :func:`~biped_gait.bag.msgdefs.full_definition`; channels carry
 ``topic_type_hash`` (RIHS01, from the rosbags Jazzy typestore).
 """
 
-from typing import Any, Callable, Dict, List
+from typing import Any, Callable, Dict, List, Mapping
 
 from mcap.writer import Writer
 
@@ -41,6 +41,28 @@ def lookup_type_hash(type_name: str) -> str:
         return store.hash_rihs01(type_name)
     except KeyError:  # a nested type (or a primitive) the typestore does not know
         return ''
+
+
+def metadata_record(name: str, data: Mapping[str, str]) -> Record:
+    """An MCAP metadata record of string keys and values (a copy of ``data``).
+
+    Raises:
+        ValueError: a key or value is not a string.
+    """
+    bad = [k for k, v in data.items() if not isinstance(k, str) or not isinstance(v, str)]
+    if bad:
+        raise ValueError(f'metadata {name}: keys and values must be str ({bad[0]!r})')
+    copy = dict(data)
+    return lambda mcap: mcap.add_metadata(name=name, data=copy)
+
+
+def attachment_record(name: str, data: bytes, media_type: str, log_time_ns: int,
+                      create_time_ns: int) -> Record:
+    """An MCAP attachment (a copy of ``data``); times [ns since the epoch], 0 if unknown."""
+    content = bytes(data)
+    log_time, create_time = int(log_time_ns), int(create_time_ns)
+    return lambda mcap: mcap.add_attachment(create_time=create_time, log_time=log_time,
+                                            name=name, media_type=media_type, data=content)
 
 
 class Topic:

@@ -37,7 +37,8 @@ import threading
 import time
 from typing import Any, Callable, Dict, List, Mapping, Optional, Union
 
-from biped_gait.bag.content import BagContent, lookup_type_hash, MESSAGE_ENCODING, Record
+from biped_gait.bag.content import (attachment_record, BagContent, lookup_type_hash,
+                                    MESSAGE_ENCODING, metadata_record, Record)
 from biped_gait.bag.files import BagFile, claim_directory, Compression, fsync_directory
 from biped_gait.bag.metadata import bag_information, write_metadata_yaml
 from biped_gait.bag.qos import normalize_qos_profiles, QosProfiles
@@ -151,6 +152,13 @@ class BagWriter:
                 raise BagError(str(self.path), 'start() called twice')
             self._begin_file(self._current)
             self._started = True
+
+    def _begin_file(self, new: BagFile) -> None:
+        """Header, then the schemas, channels, metadata and attachments so far; fsync."""
+        new.start()
+        self._content.replay(new)
+        self._pending = 0
+        self._sync(new, fsync=True)
 
     def __enter__(self) -> 'BagWriter':
         if not self._started:
@@ -317,11 +325,7 @@ class BagWriter:
             BagError: not started or finished.
             ValueError: a key or value is not a string.
         """
-        bad = [k for k, v in data.items() if not isinstance(k, str) or not isinstance(v, str)]
-        if bad:
-            raise ValueError(f'metadata {name}: keys and values must be str ({bad[0]!r})')
-        copy = dict(data)
-        self._add_record(lambda mcap: mcap.add_metadata(name=name, data=copy))
+        self._add_record(metadata_record(name, data))
 
     def add_attachment(self, name: str, data: bytes, media_type: str,
                        log_time_ns: Optional[int] = None, create_time_ns: int = 0) -> None:
@@ -341,11 +345,7 @@ class BagWriter:
             BagError: not started or finished.
         """
         log_time = time.time_ns() if log_time_ns is None else int(log_time_ns)
-        content = bytes(data)
-        create_time = int(create_time_ns)
-        self._add_record(lambda mcap: mcap.add_attachment(
-            create_time=create_time, log_time=log_time, name=name, media_type=media_type,
-            data=content))
+        self._add_record(attachment_record(name, data, media_type, log_time, create_time_ns))
 
     def _add_record(self, record: Record) -> None:
         with self._lock:
@@ -396,15 +396,6 @@ class BagWriter:
         self._synced_bytes = current.stream.written
         if fsync:
             self._last_fsync = _monotonic()
-
-    # -- files ----------------------------------------------------------------------------------
-
-    def _begin_file(self, new: BagFile) -> None:
-        """Header, then the schemas, channels, metadata and attachments so far; fsync."""
-        new.start()
-        self._content.replay(new)
-        self._pending = 0
-        self._sync(new, fsync=True)
 
     # -- finish ---------------------------------------------------------------------------------
 
