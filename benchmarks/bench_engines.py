@@ -16,7 +16,7 @@ from typing import Dict, List
 
 from biped_gait.gait.parameters import default_parameters
 from biped_gait.gait.synthesis import synthesize
-from biped_gait.sim.controller import SetpointTrack
+from biped_gait.sim.setpoint_sources import SetpointTrack
 from biped_gait.sim.simulator import HybridSimulator, SimulatorConfig
 
 RATE = 500.0

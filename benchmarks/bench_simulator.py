@@ -31,7 +31,7 @@ from biped_gait.gait.parameters import default_parameters
 from biped_gait.gait.synthesis import synthesize
 from biped_gait.model.dynamics import Dynamics
 from biped_gait.resources import urdf_path
-from biped_gait.sim.controller import SetpointTrack
+from biped_gait.sim.setpoint_sources import SetpointTrack
 from biped_gait.sim.simulator import HybridSimulator, SimulatorConfig
 
 

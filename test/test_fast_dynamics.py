@@ -18,7 +18,8 @@ from biped_gait.model.dynamics import Dynamics
 from biped_gait.model.jit import kernels, model_vector
 from biped_gait.model.joints import SupportLeg
 from biped_gait.model.robot import load_robot
-from biped_gait.sim.controller import ControllerGains, Setpoint, SetpointTrack, TrackingController
+from biped_gait.sim.controller import ControllerGains, Setpoint, TrackingController
+from biped_gait.sim.setpoint_sources import SetpointTrack
 from biped_gait.sim.simulator import ContactMode, EventKind, HybridSimulator, SimulatorConfig
 
 pytestmark = pytest.mark.skipif(kernels() is None, reason='compiled kernels unavailable (numba '

@@ -50,7 +50,7 @@ from biped_gait.model.dynamics import Dynamics
 from biped_gait.model.joints import SupportLeg
 from biped_gait.model.kinematics import points, unit_derivative
 from biped_gait.model.robot import load_robot, urdf_file
-from biped_gait.sim.controller import SetpointTrack
+from biped_gait.sim.setpoint_sources import SetpointTrack
 from biped_gait.sim.simulator import ContactMode, EventKind, HybridSimulator
 
 mujoco = pytest.importorskip('mujoco')

@@ -14,12 +14,14 @@ from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from biped_gait.gait.parameters import default_parameters
-from biped_gait.gait.stream import GaitStream, PreparedGait, stamp_ns
+from biped_gait.gait.setpoints import PreparedGait
+from biped_gait.gait.stream import GaitStream, stamp_ns
 from biped_gait.gait.synthesis import synthesize
 from biped_gait.model.joints import JOINT_NAMES
 from biped_gait.ros.sim_process import StreamInbox, StreamMessage
-from biped_gait.sim.sim_runtime import (LogRecord, RuntimeSettings, SimulationLoop, StartPermit,
-                                        StreamPoints, TickBatch, TickReport)
+from biped_gait.sim.runtime_messages import (LogRecord, RuntimeSettings, StartPermit,
+                                             StreamPoints, TickBatch, TickReport)
+from biped_gait.sim.sim_runtime import SimulationLoop
 
 RATE = 500
 TICKS = 120

@@ -21,8 +21,8 @@ from biped_gait.gait.synthesis import synthesize
 from biped_gait.model.dynamics import Dynamics
 from biped_gait.model.joints import actuation_matrix, SupportLeg
 from biped_gait.model.kinematics import swing_tip_jacobian
-from biped_gait.sim.controller import (BlendedSetpoints, ControllerGains, Setpoint, SetpointTrack,
-                                       TrackingController)
+from biped_gait.sim.controller import ControllerGains, Setpoint, TrackingController
+from biped_gait.sim.setpoint_sources import BlendedSetpoints, SetpointTrack
 from biped_gait.sim.simulator import (ContactMode, EventKind, HybridSimulator, SimulatorConfig)
 
 RATE = 500.0           # control and stream rate [Hz], the node's default

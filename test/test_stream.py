@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from biped_gait.gait.parameters import GaitParameters
-from biped_gait.gait.stream import (Blend, GaitStream, HOLD_SETTLE_TIME, PreparedGait, stamp_ns,
-                                    stick_figure)
+from biped_gait.gait.setpoints import PreparedGait, stick_figure
+from biped_gait.gait.stream import GaitStream, HOLD_SETTLE_TIME, Segment, stamp_ns
 from biped_gait.gait.synthesis import synthesize
 from biped_gait.model.joints import Phase
 
@@ -231,13 +231,13 @@ def test_blend_boundary_conditions():
     """The blend starts at (d0, d1, d2) and ends at exactly zero."""
     rng = np.random.default_rng(1)
     d0, d1, d2 = rng.normal(size=(3, 6))
-    blend = Blend(100, 1000.0, 0.4, d0, d1, d2, np.array([0.1, -0.2]))
-    pos, vel, acc, com = blend.evaluate(np.array([100, 500, 600]))
+    blend = Segment.blended(100, None, 1000.0, 0.4, d0, d1, d2, np.array([0.1, -0.2]))
+    pos, vel, acc, com = blend.offsets(np.array([100, 500, 600]), 1000.0)
     np.testing.assert_allclose([pos[0], vel[0], acc[0]], [d0, d1, d2], atol=1e-12)
     np.testing.assert_allclose(com[0], [0.1, -0.2])
     for array in (pos, vel, acc, com):
         assert np.all(array[1:] == 0.0)
-    pos, _, _, _ = blend.evaluate(np.array([499]))
+    pos, _, _, _ = blend.offsets(np.array([499]), 1000.0)
     assert np.abs(pos).max() < 1e-6
 
 

@@ -14,11 +14,13 @@ without any ROS, what the setpoint of every tick is:
   :meth:`GaitStream.start`.
 
 Every change of source is made continuous in joint position, velocity and
-acceleration by a :class:`Blend`: the difference between what the stream would
-have been and the new source, (pos, vel, acc) at the switch tick, decays to zero
-with a quintic over the first single-support phase of the new gait (or
-:data:`HOLD_SETTLE_TIME` when stopping). No tick is ever dropped or repeated:
-switches only re-map ticks that have not been produced yet.
+acceleration (and the planned CoM in position) by a
+:class:`~biped_gait.gait.blend.Blend`: the difference between what the stream would
+have been and the new source at the switch tick decays to zero over the first
+single-support phase of the new gait (or :data:`HOLD_SETTLE_TIME` when stopping).
+No tick is ever dropped or repeated: switches only re-map ticks that have not been
+produced yet. The per-tick records are :class:`~biped_gait.gait.setpoints.Setpoints`
+of a :class:`~biped_gait.gait.setpoints.PreparedGait`.
 
 Frames and units: joint arrays are radians (rad/s, rad/s^2, N m) in
 :data:`biped_gait.model.joints.JOINT_NAMES` order; points are world (x forward, y up,
@@ -31,126 +33,14 @@ from typing import Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
+from biped_gait.gait.blend import Blend
 from biped_gait.gait.gait import Gait, GaitSamples
-from biped_gait.model import inverse_dynamics
-from biped_gait.model.joints import absolute_angles, MIRROR, Phase, SupportLeg
-from biped_gait.model.kinematics import points
-from biped_gait.model.polynomial import smoothstep
+from biped_gait.gait.setpoints import PreparedGait, SETPOINT_FIELDS, setpoint_fields, Setpoints
+from biped_gait.model.joints import Phase
 
 #: Duration [s] over which the joint velocities are brought to zero when stopping.
 HOLD_SETTLE_TIME = 0.2
 _EPS = 1e-9
-
-
-@dataclass(frozen=True)
-class Setpoints:
-    """Setpoints of consecutive ticks (all arrays have N rows).
-
-    Attributes:
-        tick: tick indices (N,).
-        positions: joint positions (N, 6) [rad].
-        velocities: joint velocities (N, 6) [rad/s].
-        accelerations: joint accelerations (N, 6) [rad/s^2].
-        efforts: feed-forward joint torques (N, 6) [N m].
-        com: planned centre of mass (N, 2), world x forward, y up [m].
-        zmp: planned ZMP x (N,), world [m] (on the ground, y = 0).
-        stance: stance leg (N,) (:class:`SupportLeg` values).
-        phase: phase (N,) (:class:`Phase` values).
-        stance_tip: world x of the stance tip (N,) [m].
-    """
-
-    tick: np.ndarray
-    positions: np.ndarray
-    velocities: np.ndarray
-    accelerations: np.ndarray
-    efforts: np.ndarray
-    com: np.ndarray
-    zmp: np.ndarray
-    stance: np.ndarray
-    phase: np.ndarray
-    stance_tip: np.ndarray
-
-    def __len__(self) -> int:
-        """Number of ticks."""
-        return len(self.tick)
-
-    def row(self, i: int) -> 'Setpoints':
-        """The setpoints of row ``i`` only (arrays with one row)."""
-        return Setpoints(**{name: value[i:i + 1] for name, value in self.__dict__.items()})
-
-
-_FIELDS = ('positions', 'velocities', 'accelerations', 'efforts', 'com', 'zmp', 'stance',
-           'phase', 'stance_tip')
-
-
-def _from_samples(samples: GaitSamples, rows: np.ndarray, shift: np.ndarray) -> Dict:
-    """Arrays of the Setpoints fields from gait samples, world x shifted by ``shift``."""
-    com = samples.com[rows].copy()
-    com[:, 0] += shift
-    return {'positions': samples.positions[rows], 'velocities': samples.velocities[rows],
-            'accelerations': samples.accelerations[rows], 'efforts': samples.efforts[rows],
-            'com': com, 'zmp': samples.zmp[rows] + shift,
-            'stance': samples.stance[rows].astype(np.int8),
-            'phase': samples.phase[rows].astype(np.int8),
-            'stance_tip': samples.stance_tip[rows, 0] + shift}
-
-
-class PreparedGait:
-    """A gait with what streaming it at ``rate`` needs, computed once (not under a lock).
-
-    Attributes:
-        gait: the synthesised gait.
-        rate: control rate [Hz].
-        cycle_ticks: ticks per cycle (rounded when not an integer).
-        periodic: whether a cycle is a whole number of ticks (then a cached cycle
-            of samples is reused forever; otherwise the gait is sampled in windows).
-        cycle: the gait sampled at ``arange(cycle_ticks) / rate`` (Gait.sample_cycle).
-        hold_efforts: static double-support joint torques (2, 6) [N m] of the
-            postures ending step 0 (row 0) and step 1 (row 1), computed on first use
-            (:meth:`GaitStream.prepare_stop` does it outside any lock).
-    """
-
-    def __init__(self, gait: Gait, rate: float, cycle: Optional[GaitSamples] = None) -> None:
-        self.gait = gait
-        self.rate = float(rate)
-        ticks = gait.cycle_duration * self.rate
-        self.cycle_ticks = int(round(ticks))
-        self.periodic = abs(ticks - self.cycle_ticks) < 1e-6
-        if cycle is None or len(cycle) != self.cycle_ticks:
-            cycle = gait.sample_cycle(self.rate)
-        self.cycle = cycle
-        self._shifted: Dict[float, GaitSamples] = {0.0: cycle}
-        self._hold_efforts: Optional[np.ndarray] = None
-
-    @property
-    def hold_efforts(self) -> np.ndarray:
-        """Static torques (2, 6) [N m] of the postures ending steps 0 and 1 (computed once)."""
-        if self._hold_efforts is None:
-            self._hold_efforts = static_double_support_efforts(self.gait)
-        return self._hold_efforts
-
-    def cycle_at(self, fraction: float) -> GaitSamples:
-        """The cycle sampled at ``(arange(cycle_ticks) + fraction) / rate`` (cached)."""
-        key = round(fraction, 9)
-        if key not in self._shifted:
-            times = (np.arange(self.cycle_ticks) + key) / self.rate
-            self._shifted[key] = self.gait.sample(times)
-        return self._shifted[key]
-
-
-def static_double_support_efforts(gait: Gait) -> np.ndarray:
-    """Joint torques (2, 6) [N m] holding still the postures that end steps 0 and 1.
-
-    The rule of :func:`biped_gait.model.inverse_dynamics.double_support` with zero joint
-    velocities and accelerations (both ankles free, minimum-norm hips and knees).
-    """
-    end = gait.step_duration - min(1e-6, 0.5 * gait.parameters.double_support_duration)
-    samples = gait.sample(np.array([end, end + gait.step_duration]))
-    zero = np.zeros_like(samples.theta)
-    tau, _, _ = inverse_dynamics.double_support(gait.dynamics, samples.theta, zero, zero,
-                                                SupportLeg.LEFT)
-    tau[1] = tau[1][MIRROR]
-    return tau
 
 
 class GaitTrack:
@@ -159,6 +49,12 @@ class GaitTrack:
     Tick ``k`` is gait time ``start_time + (k - start_tick) / rate`` [s] (gait time
     0 is the start of a left-stance step); world x is the gait's plus
     ``x_offset`` [m].
+
+    Threads: read by the holder of :class:`GaitStream`'s lock and, through
+    :meth:`prefetch`, by ``gait_server``'s producer thread without it. Only the
+    window cache of a non-periodic gait changes; its entries are computed from
+    the immutable gait (a race computes one twice, the same), inserted and evicted
+    one dict operation at a time, and evicted from a copy of the keys.
 
     Args:
         prepared: the gait and its cached samples.
@@ -196,21 +92,21 @@ class GaitTrack:
             n = self.prepared.cycle_ticks
             cycles, rows = np.divmod(self._lead + rel, n)
             shift = cycles * self.gait.parameters.step_length + self.x_offset
-            return _from_samples(self.prepared.cycle_at(self._fraction), rows, shift)
+            return setpoint_fields(self.prepared.cycle_at(self._fraction), rows, shift)
         return self._windowed(rel)
 
     def _windowed(self, rel: np.ndarray) -> Dict[str, np.ndarray]:
         if len(rel) < 16 and any(int(w) not in self._windows
                                  for w in np.unique(rel // self._window)):
             samples = self.gait.sample(self.start_time + rel / self.rate)
-            return _from_samples(samples, np.arange(len(rel)), np.full(len(rel), self.x_offset))
+            return setpoint_fields(samples, np.arange(len(rel)), np.full(len(rel), self.x_offset))
         parts = []
         windows = rel // self._window
         for w in np.unique(windows):
             samples = self.window(int(w))
             rows = rel[windows == w] - w * self._window
-            parts.append(_from_samples(samples, rows, np.full(len(rows), self.x_offset)))
-        return {name: np.concatenate([p[name] for p in parts]) for name in _FIELDS}
+            parts.append(setpoint_fields(samples, rows, np.full(len(rows), self.x_offset)))
+        return {name: np.concatenate([p[name] for p in parts]) for name in SETPOINT_FIELDS}
 
     def window(self, index: int) -> GaitSamples:
         """Samples of window ``index`` (ticks start_tick + index * window ...), cached."""
@@ -283,64 +179,53 @@ class Hold:
                 'stance_tip': np.full(n, self.stance_tip)}
 
 
-class Blend:
-    """Joint-space offset b(s) added to a new source, decaying to zero.
-
-    b is the quintic with b(0) = d0, b'(0) = d1, b''(0) = d2 and b = b' = b'' = 0
-    at s = ``duration``, where s = (k - start_tick) / rate [s]; it is zero after.
-    The CoM offset decays as com0 (1 - h(s / duration)) with the smoothstep
-    h(u) = 10 u^3 - 15 u^4 + 6 u^5 (:func:`~biped_gait.model.polynomial.smoothstep`). The ZMP
-    is not blended.
-
-    Args:
-        start_tick: tick where s = 0.
-        rate: control rate [Hz].
-        duration: blend duration [s] (> 0).
-        d0, d1, d2: joint position [rad], velocity [rad/s] and acceleration
-            [rad/s^2] differences (6,) at s = 0.
-        com0: CoM difference (2,) at s = 0 [m].
-    """
-
-    def __init__(self, start_tick: int, rate: float, duration: float, d0: np.ndarray,
-                 d1: np.ndarray, d2: np.ndarray, com0: np.ndarray) -> None:
-        self.start_tick = int(start_tick)
-        self.rate = float(rate)
-        self.duration = float(duration)
-        t = self.duration
-        c0, c1, c2 = np.asarray(d0, float), np.asarray(d1, float), 0.5 * np.asarray(d2, float)
-        lhs = np.array([[t ** 3, t ** 4, t ** 5],
-                        [3 * t ** 2, 4 * t ** 3, 5 * t ** 4],
-                        [6 * t, 12 * t ** 2, 20 * t ** 3]])
-        rhs = -np.stack([c0 + c1 * t + c2 * t ** 2, c1 + 2 * c2 * t, 2 * c2])
-        self.coefficients = np.vstack([c0, c1, c2, np.linalg.solve(lhs, rhs)])   # (6, 6)
-        self.com0 = np.asarray(com0, float)
-        self.end_tick = self.start_tick + int(math.ceil(t * self.rate - _EPS))
-
-    def evaluate(self, ticks: np.ndarray) -> Tuple[np.ndarray, ...]:
-        """Offsets (pos, vel, acc) (N, 6) and CoM offset (N, 2) at ``ticks``."""
-        s = np.clip((np.asarray(ticks) - self.start_tick) / self.rate, 0.0, self.duration)
-        active = (s < self.duration)[:, None]
-        powers = s[:, None] ** np.arange(6)
-        c = self.coefficients
-        pos = np.where(active, powers @ c, 0.0)
-        vel = np.where(active, powers[:, :5] @ (c[1:] * np.arange(1, 6)[:, None]), 0.0)
-        acc = np.where(active, powers[:, :4] @ (c[2:] * np.array([2.0, 6.0, 12.0, 20.0])[:, None]),
-                       0.0)
-        u = s / self.duration
-        com = np.where(active, (1.0 - smoothstep(u))[:, None] * self.com0, 0.0)
-        return pos, vel, acc, com
-
-
 Source = Union[GaitTrack, Hold]
 
 
 @dataclass(frozen=True)
 class Segment:
-    """One entry of the schedule: ``source`` from ``start_tick`` on, with an optional blend."""
+    """One entry of the schedule: ``source`` from ``start_tick`` on, with an optional blend.
+
+    Attributes:
+        start_tick: first tick of the segment.
+        source: what the ticks follow.
+        blend: the offset added to ``source`` over the joints (columns 0-5:
+            position, velocity, acceleration) and the CoM (columns 6-7, position
+            only), at s = (k - start_tick) / rate [s]; the ZMP is not blended.
+        blend_end: with a blend, the first tick after it.
+    """
 
     start_tick: int
     source: Source
     blend: Optional[Blend] = None
+    blend_end: int = 0
+
+    @classmethod
+    def blended(cls, start_tick: int, source: Source, rate: float, duration: float,
+                d0: np.ndarray, d1: np.ndarray, d2: np.ndarray,
+                com0: np.ndarray) -> 'Segment':
+        """A segment whose joint and CoM offsets (d0, d1, d2) and com0 decay over ``duration``.
+
+        Args:
+            start_tick: first tick (s = 0 of the blend).
+            source: the new source.
+            rate: control rate [Hz].
+            duration: blend duration [s] (> 0).
+            d0: joint position difference old - new (6,) [rad] at the switch.
+            d1: joint velocity difference (6,) [rad/s].
+            d2: joint acceleration difference (6,) [rad/s^2].
+            com0: CoM difference (2,) [m] at the switch (decays with zero rate).
+        """
+        zero = np.zeros(2)
+        blend = Blend(duration, np.concatenate([d0, com0]), np.concatenate([d1, zero]),
+                      np.concatenate([d2, zero]))
+        end = int(start_tick) + int(math.ceil(blend.duration * rate - _EPS))
+        return cls(int(start_tick), source, blend, end)
+
+    def offsets(self, ticks: np.ndarray, rate: float) -> Tuple[np.ndarray, ...]:
+        """Blend offsets of ``ticks``: joints (pos, vel, acc) (N, 6) and CoM (N, 2)."""
+        pos, vel, acc = self.blend.evaluate((np.asarray(ticks) - self.start_tick) / rate)
+        return pos[:, :6], vel[:, :6], acc[:, :6], pos[:, 6:]
 
 
 class GaitStream:
@@ -349,6 +234,13 @@ class GaitStream:
     Requests take ``earliest``, the first tick they may change; the caller passes
     the first tick not yet used in any published message (its own tick plus its
     look-ahead), so a request never alters a setpoint already sent.
+
+    Threads: not thread-safe; its owner serialises every call under one lock
+    (``gait_server``'s ``_lock``: the executor's requests, the producer's and the
+    stream thread's :meth:`window` and :meth:`prune`). Only :meth:`prefetch` and
+    :meth:`prepare_stop` are meant to be called without it: they read a copy of
+    the segment list and fill caches (see :class:`GaitTrack`,
+    :class:`~biped_gait.gait.setpoints.PreparedGait`).
 
     Args:
         prepared: the initial gait (started at tick 0, gait time 0, world x 0).
@@ -383,7 +275,7 @@ class GaitStream:
     def setpoints(self, first: int, count: int) -> Setpoints:
         """Setpoints of ticks ``first .. first + count - 1``."""
         ticks = np.arange(first, first + count, dtype=np.int64)
-        out = {name: [] for name in _FIELDS}
+        out = {name: [] for name in SETPOINT_FIELDS}
         for i, segment in enumerate(self.segments):
             end = self.segments[i + 1].start_tick if i + 1 < len(self.segments) else None
             mask = ticks >= segment.start_tick
@@ -396,14 +288,15 @@ class GaitStream:
             part = ticks[mask]
             values = segment.source.values(np.maximum(part, segment.start_tick))
             if segment.blend is not None:
-                dp, dv, da, dc = segment.blend.evaluate(part)
+                dp, dv, da, dc = segment.offsets(part, self.rate)
                 values['positions'] = values['positions'] + dp
                 values['velocities'] = values['velocities'] + dv
                 values['accelerations'] = values['accelerations'] + da
                 values['com'] = values['com'] + dc
-            for name in _FIELDS:
+            for name in SETPOINT_FIELDS:
                 out[name].append(values[name])
-        return Setpoints(tick=ticks, **{name: np.concatenate(out[name]) for name in _FIELDS})
+        return Setpoints(tick=ticks, **{name: np.concatenate(out[name])
+                                        for name in SETPOINT_FIELDS})
 
     def window(self, first: int, count: int) -> Setpoints:
         """Setpoints of ticks ``first .. first + count + horizon - 1``.
@@ -418,7 +311,7 @@ class GaitStream:
         upcoming = [s.start_tick for s in self.segments if s.start_tick > tick]
         return {'walking': isinstance(segment.source, GaitTrack), 'running': self.running,
                 'segment_start_tick': segment.start_tick,
-                'blending': segment.blend is not None and tick < segment.blend.end_tick,
+                'blending': segment.blend is not None and tick < segment.blend_end,
                 'next_change_tick': upcoming[0] if upcoming else None}
 
     def prefetch(self, until_tick: int) -> None:
@@ -473,9 +366,9 @@ class GaitStream:
         tick, step = track.next_boundary(earliest)
         before = self.setpoints(tick, 1)
         hold = self._hold(track, tick, step, before)
-        blend = Blend(tick, self.rate, HOLD_SETTLE_TIME, np.zeros(6), before.velocities[0],
-                      before.accelerations[0], np.zeros(2))
-        self.segments.append(Segment(tick, hold, blend))
+        self.segments.append(Segment.blended(tick, hold, self.rate, HOLD_SETTLE_TIME,
+                                             np.zeros(6), before.velocities[0],
+                                             before.accelerations[0], np.zeros(2)))
         return tick
 
     def start(self, earliest: int) -> Optional[int]:
@@ -516,12 +409,12 @@ class GaitStream:
         """Append ``track`` at ``tick``, blended from what the stream was there."""
         before = self.setpoints(tick, 1)
         new = track.values(np.array([tick]))
-        blend = Blend(tick, self.rate, track.gait.parameters.single_support_duration,
-                      before.positions[0] - new['positions'][0],
-                      before.velocities[0] - new['velocities'][0],
-                      before.accelerations[0] - new['accelerations'][0],
-                      before.com[0] - new['com'][0])
-        self.segments.append(Segment(tick, track, blend))
+        self.segments.append(Segment.blended(
+            tick, track, self.rate, track.gait.parameters.single_support_duration,
+            before.positions[0] - new['positions'][0],
+            before.velocities[0] - new['velocities'][0],
+            before.accelerations[0] - new['accelerations'][0],
+            before.com[0] - new['com'][0]))
 
     def _hold(self, track: GaitTrack, tick: int, step: int, at) -> Hold:
         """Hold the posture of ``at`` (row 0), reached at the start of step ``step``."""
@@ -539,21 +432,3 @@ def stamp_ns(start_ns: int, tick: int, rate: float) -> int:
         rate = int(rate)
         return start_ns + (tick * 1_000_000_000 + rate // 2) // rate
     return start_ns + int(round(tick * 1e9 / rate))
-
-
-def stick_figure(positions: np.ndarray, stance: int, stance_tip: float,
-                 robot) -> Dict[str, np.ndarray]:
-    """World points (2,) of the stick figure for joint positions (6,) [rad].
-
-    Args:
-        positions: joint positions in JOINT_NAMES order [rad] (ankles unused).
-        stance: stance leg (:class:`SupportLeg` value).
-        stance_tip: world x of the stance tip [m] (on the ground).
-        robot: the :class:`~biped_gait.model.robot.RobotModel` (link lengths).
-
-    Returns:
-        dict with 'stance_tip', 'stance_knee', 'hip', 'head', 'swing_knee', 'swing_tip'
-        (upright torso, x forward, y up) [m].
-    """
-    theta = absolute_angles(np.asarray(positions, dtype=float), 0.0, SupportLeg(int(stance)))
-    return points(theta, robot, origin=np.array([float(stance_tip), 0.0]))

@@ -145,9 +145,9 @@ from biped_gait.ros.recorder import (GraphRecorder, make_executor, MAX_BAG_DURAT
 from biped_gait.ros.sim_process import (controller_gains, every_ticks, runtime_settings,
                                         StreamMessage, worker)
 from biped_gait.ros.wire import MessageTemplate, stamp_header
-from biped_gait.sim.sim_runtime import (ClockRepeat, EventReport, Failure, FinalStats,
-                                        GainsUpdate, LogRecord, RateReport, Ready, ResetRequest,
-                                        StartPermit, TickBatch, TickReport)
+from biped_gait.sim.runtime_messages import (ClockRepeat, EventReport, Failure, FinalStats,
+                                             GainsUpdate, LogRecord, RateReport, Ready,
+                                             ResetRequest, StartPermit, TickBatch, TickReport)
 from biped_gait.sim.simulator import EventKind, SimEvent, SimState
 from biped_gait.thread_names import name_os_threads
 

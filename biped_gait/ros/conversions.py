@@ -28,7 +28,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 from biped_gait.exceptions import InvalidParameterError
-from biped_gait.gait.stream import Setpoints
+from biped_gait.gait.setpoints import Setpoints
 
 _STAMP = struct.Struct('<iI')
 #: Byte offset of header.stamp in a serialized message whose first field is a Header.

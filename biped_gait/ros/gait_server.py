@@ -82,7 +82,8 @@ from visualization_msgs.msg import MarkerArray
 
 from biped_gait.exceptions import BipedGaitError
 from biped_gait.gait.parameters import AUTO, default_parameters, GaitParameters, PARAMETER_SPECS
-from biped_gait.gait.stream import GaitStream, PreparedGait, Setpoints, stamp_ns, stick_figure
+from biped_gait.gait.setpoints import PreparedGait, Setpoints, stick_figure
+from biped_gait.gait.stream import GaitStream, stamp_ns
 from biped_gait.gait.synthesis import SynthesisResult, synthesize
 from biped_gait.model.joints import JOINT_NAMES, Phase
 from biped_gait.model.robot import load_robot, RobotModel

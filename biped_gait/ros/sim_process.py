@@ -20,8 +20,9 @@ import numpy as np
 from biped_gait.model.joints import JOINT_NAMES
 from biped_gait.ros.wire import TrajectoryDecoder
 from biped_gait.sim.controller import ControllerGains
-from biped_gait.sim.sim_runtime import (ClockMode, Failure, FinalStats, LogRecord, Ready,
-                                        RuntimeSettings, SimulationLoop, StreamPoints)
+from biped_gait.sim.runtime_messages import (ClockMode, Failure, FinalStats, LogRecord, Ready,
+                                             RuntimeSettings, StreamPoints)
+from biped_gait.sim.sim_runtime import SimulationLoop
 from biped_gait.sim.simulator import SimulatorConfig
 from biped_gait.thread_names import name_os_threads
 

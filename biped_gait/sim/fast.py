@@ -12,7 +12,7 @@ import time
 from biped_gait.gait.parameters import default_parameters
 from biped_gait.gait.synthesis import synthesize
 from biped_gait.model.jit import kernels, synthesis_kernels
-from biped_gait.sim.controller import SetpointTrack
+from biped_gait.sim.setpoint_sources import SetpointTrack
 from biped_gait.sim.simulator import HybridSimulator
 
 

@@ -2,25 +2,27 @@
 
 This is the loop that ``biped_sim`` runs in a child process (numpy only, no rclpy):
 it takes streamed setpoints, advances the simulator one control period per tick and
-reports every tick's state. Messages in and out are the typed records below (they
-cross a process boundary by pickling).
+reports every tick's state. Messages in and out are the typed records of
+:mod:`biped_gait.sim.runtime_messages` (they cross a process boundary by pickling).
 
-Two clock modes (:class:`ClockMode`):
+Two clock modes (:class:`~biped_gait.sim.runtime_messages.ClockMode`):
 
 * ``SIM`` (the node's ``use_sim_time`` true): **the simulation is the clock**. Tick
-  ``k`` is simulated time ``k / control_rate`` exactly (:func:`tick_ns`), reported
-  with each tick and published as ``/clock``. Lockstep: a tick is integrated only
-  once the stream has setpoints beyond its end; until then the loop waits (the last
-  clock is repeated every :data:`CLOCK_REPEAT` s of wall time so that a late joiner
-  learns it). The stream source paces itself on that clock and sends a lead of at
-  least one tick beyond its horizon (``gait_server``: ticks up to clock + (horizon
-  + 1) periods), so the wait always ends: the source never waits for a clock the
-  simulator has not published, and the simulator never waits for a setpoint whose
-  send condition has not been met. The wall clock only paces the loop at
-  ``real_time_factor`` (:class:`Pacer`; 0 = as fast as possible); a slow host makes
+  ``k`` is simulated time ``k / control_rate`` exactly (the stream's
+  :func:`~biped_gait.gait.stream.stamp_ns` from 0), reported with each tick and
+  published as ``/clock``. Lockstep: a tick is integrated only once the stream has
+  setpoints beyond its end; until then the loop waits (the last clock is repeated
+  every :data:`CLOCK_REPEAT` s of wall time so that a late joiner learns it). The
+  stream source paces itself on that clock and sends a lead of at least one tick
+  beyond its horizon (``gait_server``: ticks up to clock + (horizon + 1) periods),
+  so the wait always ends: the source never waits for a clock the simulator has
+  not published, and the simulator never waits for a setpoint whose send condition
+  has not been met. The wall clock only paces the loop at ``real_time_factor``
+  (:class:`~biped_gait.sim.pacer.Pacer`; 0 = as fast as possible); a slow host makes
   simulated time run slower, it never jumps. The simulated walk is a function of
-  the stream alone. Ticks leave in :class:`TickBatch` es (``publish_batch`` ticks, at
-  most :data:`BATCH_LATENCY` of wall time, always before a wait for the stream).
+  the stream alone. Ticks leave in
+  :class:`~biped_gait.sim.runtime_messages.TickBatch` es (``publish_batch`` ticks,
+  at most :data:`BATCH_LATENCY` of wall time, always before a wait for the stream).
 * ``WALL`` (``use_sim_time`` false; a live stream paced by a real-time source): the
   loop runs ``stream_delay`` behind the setpoint times on the wall clock and waits
   for a late stream. Falling behind by more than ``max_lag`` ends the simulation
@@ -31,8 +33,6 @@ waits for one is a lost stream: the posture is held (damped) and the simulation
 goes on; returning setpoints are blended in over ``resume_blend`` [s].
 """
 
-from dataclasses import dataclass, field
-import enum
 import math
 import queue
 import time
@@ -41,302 +41,45 @@ from typing import Any, Callable, Dict, List, Optional
 import numpy as np
 
 from biped_gait.exceptions import SimulationError
+from biped_gait.gait.stream import stamp_ns
 from biped_gait.model.robot import load_robot
-from biped_gait.sim.controller import (BlendedSetpoints, ControllerGains, SetpointTrack,
-                                       TrackingController)
+from biped_gait.sim.controller import TrackingController
 from biped_gait.sim.mujoco_engine import MujocoSimulator
-from biped_gait.sim.simulator import (EventKind, HybridSimulator, SimEvent, SimState,
-                                      SimulatorConfig)
+from biped_gait.sim.pacer import Pacer
+from biped_gait.sim.runtime_messages import (ClockMode, ClockRepeat, EventReport, GainsUpdate,
+                                             LogRecord, RateReport, ResetRequest, RuntimeSettings,
+                                             StartPermit, StreamPoints, TickBatch, TickReport)
+from biped_gait.sim.setpoint_sources import BlendedSetpoints, SetpointTrack
+from biped_gait.sim.simulator import EventKind, HybridSimulator, SimEvent
 
 NS = 1_000_000_000
 #: While waiting (for the first setpoint, or for the stream in lockstep) the last
 #: clock is sent again after this long [s] of wall time.
 CLOCK_REPEAT = 0.1
-#: Wall-clock lateness [s] beyond which the :class:`Pacer` re-anchors (runs slower)
-#: instead of catching up.
-PACER_SLACK = 0.05
-#: Achieved real-time factor is reported after at least this much wall time [s].
-RATE_WINDOW = 1.0
 #: Setpoint history kept in the track [s].
 HISTORY = 1.1
 #: A setpoint time must pass the end of the next tick by this much [s] to count.
 _COVER_EPS = 1e-9
-#: SIM mode: ticks are sent to the node in :class:`TickBatch` es of up to
+#: SIM mode: ticks are sent to the node in
+#: :class:`~biped_gait.sim.runtime_messages.TickBatch` es of up to
 #: ``publish_batch`` ticks, held at most this long [s] of wall time. A batch is sent
 #: before every wait for the stream, so the lockstep never waits for a held tick.
 BATCH_LATENCY = 0.005
 
 
-class ClockMode(enum.Enum):
-    """Who owns time (module docstring)."""
-
-    SIM = 'sim'
-    WALL = 'wall'
-
-
-def tick_ns(tick: int, rate: float) -> int:
-    """Simulated time [ns] of ``tick`` at ``rate`` [Hz]: ``tick / rate`` rounded to 1 ns.
-
-    The same integer arithmetic as :func:`biped_gait.gait.stream.stamp_ns`, so that the
-    stream's stamps fall exactly on clock ticks.
-    """
-    if float(rate).is_integer():
-        rate = int(rate)
-        return (tick * NS + rate // 2) // rate
-    return int(round(tick * NS / rate))
-
-
-# -- messages into the loop -------------------------------------------------------------
-@dataclass(frozen=True)
-class StreamPoints:
-    """Points of one streamed message (JOINT_NAMES order).
-
-    Attributes:
-        times_ns: ROS time of each point (N,) [ns].
-        positions, velocities, accelerations: (N, 6) [rad, rad/s, rad/s^2].
-        efforts: (N, 6) [N m] or None.
-        received: ``time.monotonic()`` when the node received it [s].
-    """
-
-    times_ns: np.ndarray
-    positions: np.ndarray
-    velocities: np.ndarray
-    accelerations: np.ndarray
-    efforts: Optional[np.ndarray]
-    received: float
-
-
-@dataclass(frozen=True)
-class GainsUpdate:
-    """New controller gains."""
-
-    gains: ControllerGains
-
-
-@dataclass(frozen=True)
-class ResetRequest:
-    """Restart the simulation from the current setpoint."""
-
-
-@dataclass(frozen=True)
-class StartPermit:
-    """SIM mode: the node is ready (its recorder receives the stream); time may start."""
-
-
-# -- messages out of the loop -----------------------------------------------------------
-@dataclass(frozen=True)
-class Ready:
-    """The loop is built and waits for the stream."""
-
-
-@dataclass(frozen=True)
-class TickReport:
-    """One simulated tick.
-
-    Attributes:
-        tick: tick index (``stamp_ns`` = its simulated time in SIM mode).
-        stamp_ns: ROS time of the state [ns].
-        time: simulator time [s].
-        joints: joint positions, velocities, torques (18,) (JOINT_NAMES order).
-        state: a full snapshot, every ``snapshot_every`` ticks, else None.
-        setpoint: (positions, velocities) of the setpoint with ``state``, else None.
-        events: the tick's events, in time order.
-        clock: publish ``stamp_ns`` as ``/clock`` (SIM mode).
-    """
-
-    tick: int
-    stamp_ns: int
-    time: float
-    joints: np.ndarray
-    state: Optional[SimState]
-    setpoint: Optional[tuple]
-    events: List[SimEvent]
-    clock: bool
-
-
-@dataclass(frozen=True)
-class TickBatch:
-    """Consecutive simulated ticks, sent together (SIM mode, see :data:`BATCH_LATENCY`).
-
-    One pickle, one pipe write and one wake-up of the node's publishing thread for
-    several ticks; the node publishes them one by one, in order, as if each came in
-    its own :class:`TickReport`.
-
-    Attributes:
-        ticks: tick indices, consecutive (B,).
-        stamps_ns: ROS time of each state [ns] (B,).
-        times: simulator time of each state [s] (B,).
-        joints: joint positions, velocities, torques (B, 18) (JOINT_NAMES order).
-        snapshots: position in the batch -> (state, setpoint) of the ticks with a full
-            snapshot (see :class:`TickReport`).
-        events: position in the batch -> the tick's events (ticks without none).
-        clock: publish each stamp as ``/clock`` (SIM mode).
-    """
-
-    ticks: List[int]
-    stamps_ns: List[int]
-    times: List[float]
-    joints: np.ndarray
-    snapshots: Dict[int, tuple]
-    events: Dict[int, List[SimEvent]]
-    clock: bool
-
-    def reports(self) -> List[TickReport]:
-        """The batch as one :class:`TickReport` per tick."""
-        out = []
-        for i, tick in enumerate(self.ticks):
-            state, setpoint = self.snapshots.get(i, (None, None))
-            out.append(TickReport(tick, self.stamps_ns[i], self.times[i], self.joints[i],
-                                  state, setpoint, self.events.get(i, []), self.clock))
-        return out
-
-
-@dataclass(frozen=True)
-class EventReport:
-    """Events outside a tick (``stamp_ns`` [ns] is the ROS time of simulator ``time``)."""
-
-    stamp_ns: int
-    time: float
-    events: List[SimEvent]
-
-
-@dataclass(frozen=True)
-class ClockRepeat:
-    """The clock again, unchanged (the loop is waiting)."""
-
-    stamp_ns: int
-
-
-@dataclass(frozen=True)
-class LogRecord:
-    """A line for the node's log (severity: 'info', 'warning' or 'error')."""
-
-    severity: str
-    text: str
-
-
-@dataclass(frozen=True)
-class RateReport:
-    """Achieved real-time factor over the last window (requested 0 = unpaced)."""
-
-    achieved: float
-    requested: float
-    sim_time: float
-
-
-@dataclass(frozen=True)
-class FinalStats:
-    """Counters of the run, sent last."""
-
-    stats: Dict[str, Any]
-
-
-@dataclass(frozen=True)
-class Failure:
-    """The loop failed; ``text`` is the traceback."""
-
-    text: str
-
-
-# -- settings ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class RuntimeSettings:
-    """Everything the loop needs, from the node's parameters (units: s, Hz, N m, m).
-
-    Attributes mirror the ``biped_sim`` parameters of the same names.
-    """
-
-    clock_mode: ClockMode = ClockMode.SIM
-    real_time_factor: float = 1.0
-    control_rate: float = 500.0
-    integrator_step: float = 5e-4
-    stream_timeout: float = 1.0
-    stream_delay: float = 0.02
-    max_lag: float = 1.0
-    start_delay: float = 1.0
-    hold_time_constant: float = 0.05
-    resume_blend: float = 0.5
-    snapshot_every: int = 1
-    publish_batch: int = 1
-    tick_sleep: float = 0.0
-    robot: str = 'paper'
-    engine: str = 'paper'
-    gains: ControllerGains = field(default_factory=ControllerGains)
-    simulator: SimulatorConfig = field(default_factory=SimulatorConfig)
-
-
-class Pacer:
-    """Paces ticks to the wall clock at ``factor`` x real time, without ever jumping.
-
-    Tick ``k`` is due ``(k - k_a) * period / factor`` after the anchor (wall time
-    ``m_a`` of tick ``k_a``). A tick more than :data:`PACER_SLACK` late re-anchors at
-    itself: the simulated clock then simply runs slower than requested, and no
-    burst of catch-up ticks follows. ``factor`` 0 runs unpaced.
-
-    Args:
-        factor: requested real-time factor (>= 0).
-        period: control period [s] of simulated time.
-        now: wall clock [s] (``time.perf_counter``).
-    """
-
-    def __init__(self, factor: float, period: float,
-                 now: Callable[[], float] = time.perf_counter) -> None:
-        if not factor >= 0 or not math.isfinite(factor):
-            raise ValueError(f'real_time_factor: {factor} must be a finite number >= 0')
-        self.factor = float(factor)
-        self.period = float(period)
-        self._now = now
-        self._anchor_wall = now()
-        self._anchor_tick = 0
-        self._window_wall = self._anchor_wall
-        self._window_tick = 0
-        self.reanchors = 0
-
-    def remaining(self, tick: int) -> float:
-        """Wall time [s] until ``tick`` is due (0 when unpaced or due already)."""
-        if self.factor <= 0:
-            return 0.0
-        due = self._anchor_wall + (tick - self._anchor_tick) * self.period / self.factor
-        return max(due - self._now(), 0.0)
-
-    def restart(self, tick: int) -> None:
-        """Make ``tick`` due now (start, or after a wait for the stream)."""
-        self._anchor_wall, self._anchor_tick = self._now(), tick
-
-    def wait(self, tick: int, idle: Callable[[float], None]) -> None:
-        """Return when ``tick`` is due; ``idle(seconds)`` spends the time until then."""
-        if self.factor <= 0:
-            return
-        due = self._anchor_wall + (tick - self._anchor_tick) * self.period / self.factor
-        remaining = due - self._now()
-        if remaining > 0:
-            idle(remaining)
-            remaining = due - self._now()
-            if remaining > 0:
-                time.sleep(remaining)
-        elif -remaining > PACER_SLACK:
-            self.reanchors += 1
-            self.restart(tick)
-
-    def achieved(self, tick: int) -> Optional[float]:
-        """Simulated over wall time since the last report, once per :data:`RATE_WINDOW`."""
-        now = self._now()
-        wall = now - self._window_wall
-        if wall < RATE_WINDOW:
-            return None
-        factor = (tick - self._window_tick) * self.period / wall
-        self._window_wall, self._window_tick = now, tick
-        return factor
-
-
 class SimulationLoop:
     """Simulate the stream tick by tick (module docstring).
 
+    Threads: the loop, its simulator, controller, tracks and pacer belong to the
+    thread that calls :meth:`run` (the simulation process's main thread). Other
+    threads reach it only through ``inbox`` (a queue) and ``stop`` (an event).
+
     Args:
         settings: the runtime settings.
-        inbox: queue of :class:`StreamPoints`, :class:`GainsUpdate`,
-            :class:`ResetRequest` from the node (``get(timeout)``/``get_nowait()``).
-        send: called with every message out (:class:`TickReport`, ...).
+        inbox: queue of the messages into the loop
+            (:mod:`~biped_gait.sim.runtime_messages`: stream points, gains, reset,
+            start permit) from the node (``get(timeout)``/``get_nowait()``).
+        send: called with every message out (tick reports, ...), in the loop's thread.
         stop: an event-like object; ``is_set()`` true ends the loop.
     """
 
@@ -481,7 +224,7 @@ class SimulationLoop:
                     and time.monotonic() - first_rx >= self.settings.start_delay):
                 tick = -(-start * int(round(self.rate)) // NS) if self.rate.is_integer() \
                     else int(math.ceil(start * 1e-9 * self.rate - 1e-9))
-                t = tick_ns(tick, self.rate) * 1e-9
+                t = stamp_ns(0, tick, self.rate) * 1e-9
                 self.sim.reset_from_setpoint(self.track(t), time=t)
                 self._log('info', f'simulating from the setpoint of t={t:.3f} s: '
                           f'{self.sim.mode.name.lower()} support, '
@@ -490,9 +233,9 @@ class SimulationLoop:
                 return tick
         return None
 
-    def _repeat_clock(self, stamp_ns: int) -> None:
+    def _repeat_clock(self, stamp: int) -> None:
         if time.monotonic() - self._clock_sent >= CLOCK_REPEAT:
-            self.send(ClockRepeat(stamp_ns))
+            self.send(ClockRepeat(stamp))
             self._clock_sent = time.monotonic()
 
     def _covered(self, t_end: float) -> bool:
@@ -501,13 +244,13 @@ class SimulationLoop:
     def _await_stream(self, tick: int) -> List[SimEvent]:
         """SIM mode, lockstep: wait until the stream has setpoints past the next tick."""
         events = self._update_stream(lockstep=True)
-        t_end = tick_ns(tick + 1, self.rate) * 1e-9
+        t_end = stamp_ns(0, tick + 1, self.rate) * 1e-9
         if self.lost or self.sim.fallen or self._covered(t_end):
             return events
         self.stats['stream_waits'] += 1
         self.flush()                        # the clock of every tick, before waiting
         waited = time.monotonic()
-        stamp = tick_ns(tick, self.rate)
+        stamp = stamp_ns(0, tick, self.rate)
         while not self.stop:
             self._poll(0.0005)
             events += self._update_stream(waiting_since=waited, lockstep=True)
@@ -603,7 +346,7 @@ class SimulationLoop:
     def _send_tick(self, tick: int, events: List[SimEvent],
                    force_snapshot: bool = False) -> None:
         sim_clock = self.settings.clock_mode == ClockMode.SIM
-        stamp = tick_ns(tick, self.rate) if sim_clock else \
+        stamp = stamp_ns(0, tick, self.rate) if sim_clock else \
             self.origin_ns + int(round(self.sim.time * NS))
         state = setpoint = None
         if force_snapshot or tick % self.settings.snapshot_every == 0:

@@ -25,7 +25,8 @@ import numpy as np
 
 from biped_gait.gait.gait import Gait
 from biped_gait.model.joints import SupportLeg
-from biped_gait.sim.controller import ControllerGains, SetpointTrack, TrackingController
+from biped_gait.sim.controller import ControllerGains, TrackingController
+from biped_gait.sim.setpoint_sources import SetpointTrack
 from biped_gait.sim.simulator import ContactMode, HybridSimulator, SimulatorConfig
 
 #: Section: this long [s] after the plan's step start (single support, after liftoff).
