@@ -218,7 +218,7 @@ def measure_latency(calls: int) -> Dict[str, object]:
 def measure_template(points: int, rate: int, repeats: int = 30) -> float:
     """Median time [ms] to build the serialised-JointTrajectory template of a cycle."""
     from biped_gait.model.joints import JOINT_NAMES
-    from biped_gait.ros.conversions import TrajectoryTemplate
+    from biped_gait.ros.trajectory_wire import TrajectoryTemplate
     times = []
     for _ in range(repeats):
         start = time.perf_counter()

@@ -28,7 +28,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import JointTrajectory
 
-from biped_gait.ros.conversions import read_stamp
+from biped_gait.ros.wire import read_stamp
 
 
 def main(argv: Optional[List[str]] = None) -> int:

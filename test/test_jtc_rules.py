@@ -19,8 +19,9 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from biped_gait.exceptions import InvalidParameterError
 from biped_gait.model.joints import JOINT_NAMES
-from biped_gait.ros.conversions import (POINT_FIELDS, read_stamp, STREAM_PARAMETERS,
-                                        TrajectoryTemplate)
+from biped_gait.ros.conversions import POINT_FIELDS, STREAM_PARAMETERS
+from biped_gait.ros.trajectory_wire import TrajectoryTemplate
+from biped_gait.ros.wire import read_stamp
 
 REPO = Path(__file__).resolve().parent.parent
 NOW = 1_700_000_000 * 10**9           # the receiving node's clock [ns]

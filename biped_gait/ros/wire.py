@@ -1,215 +1,382 @@
-"""The wire format of biped_sim's hot topics: CDR built from numpy, and read into numpy.
+"""The wire format of the hot topics: serialised CDR filled from numpy, and read into numpy.
 
-rclpy's own serialiser is the reference: :class:`MessageTemplate` finds the byte
-layout of a message by serialising it with sentinel values and checks its output with
-``deserialize_message``; :class:`TrajectoryDecoder` reads a raw ``JointTrajectory``
-after checking the CDR encapsulation header and the field sizes. Times in ns.
+One mechanism for every hot topic (``joint_trajectory``, ``~/zmp``, ``~/com``,
+biped_sim's ``joint_states`` and auxiliary topics, ``/clock``): rclpy's own serialiser
+gives the bytes and the layout. A prototype message is serialised by
+``rclpy.serialization.serialize_message`` with sentinel values in its float64 fields
+and header stamp, and the offsets of those values are found in the bytes
+(:func:`locate`); :class:`_Walk` says which bytes are alignment padding (rclpy leaves
+them uninitialised, they are zeroed) and must agree with the sentinels. A template
+then fills many messages at once with one numpy assignment (the gait server builds 64
+ticks per chunk); each template checks its output with ``deserialize_message`` once.
+:class:`TrajectoryDecoder` reads a raw ``JointTrajectory`` into arrays after checking
+the CDR encapsulation header, with the layout of rclpy's deserialised message. Times
+in ns; the stamp helpers apply to messages whose first field is a ``Header`` (or a
+``Time``, as ``rosgraph_msgs/Clock``).
 """
 
+import re
 import struct
 from typing import Any, Dict, List, Optional, Tuple
 
+from geometry_msgs.msg import PointStamped
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
 
 _NS = 1_000_000_000
+_TIME = struct.Struct('<iI')
+#: Byte offset of header.stamp in a serialised message whose first field is a Header
+#: (and of ``clock`` in a serialised Clock): right after the encapsulation header.
+STAMP_OFFSET = 4
+#: The encapsulation header's representation identifier we write and read: plain CDR,
+#: little endian (``00 01``; the two option bytes that follow are not interpreted).
+CDR_LE = b'\x00\x01'
+_SIZES = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1, 'int16': 2,
+          'uint16': 2, 'int32': 4, 'uint32': 4, 'float': 4, 'int64': 8, 'uint64': 8,
+          'double': 8}
+_SEQUENCE = re.compile(r'sequence<(.+?)(?:, ?\d+)?>\Z')
+_ARRAY = re.compile(r'(.+)\[(\d+)\]\Z')
+_TIME_TYPE = 'builtin_interfaces/Time'
 
 
-def stamp_header(msg: Any, ns: int) -> None:
-    """Set ``msg.header.stamp`` to ``ns`` [ns]."""
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), _NS)
-
-
-class MessageTemplate:
-    """Serialised messages of one type and fixed layout, filled from numpy (hot path).
-
-    The layout comes from rclpy's own serialiser: the message is serialised with
-    distinct sentinel values in its ``count`` float64 fields (in field order), whose
-    byte offsets are then looked up; :meth:`build` copies the bytes, writes the
-    values and ``header.stamp`` (the first field). The constructor checks the result
-    with ``deserialize_message``. About 3 us per message instead of ~35 us.
+def check_encapsulation(data: bytes, type_name: str) -> None:
+    """Raise ValueError unless ``data`` starts with the CDR little-endian header (00 01).
 
     Args:
-        msg: a message whose first ``count`` float64 values (in serialisation order)
-            are to be filled; its other fields are fixed.
-        count: number of values.
+        data: a serialised message (encapsulation header, then the CDR body).
+        type_name: the expected message type, for the error message.
+    """
+    if len(data) < 4 or data[0] != 0 or data[1] != 1:
+        raise ValueError(f'{type_name}: CDR encapsulation header {bytes(data[:4]).hex(" ")!r} '
+                         'is not plain little-endian CDR (00 01 00 00); only that is read')
+
+
+def set_stamp(buffer: bytearray, ns: int) -> None:
+    """Write ``header.stamp`` = ``ns`` [ns since the epoch] into a serialised message."""
+    _TIME.pack_into(buffer, STAMP_OFFSET, *divmod(ns, _NS))
+
+
+def read_stamp(data: bytes) -> int:
+    """``header.stamp`` [ns] of a serialised message (raw subscriptions).
 
     Raises:
-        RuntimeError: the layout cannot be determined.
+        ValueError: not little-endian CDR (the encapsulation header).
     """
-
-    def __init__(self, msg: Any, count: int) -> None:
-        self.msg_type = type(msg)
-        self.type_name = _type_name(self.msg_type)
-        sentinels = 1.0e9 + 0.123456789 + np.arange(count)
-        data = serialize_message(self._filled(msg, sentinels))
-        offsets = []
-        for value in sentinels:
-            key = struct.pack('<d', float(value))
-            offset = data.find(key)
-            if offset < 0 or data.find(key, offset + 1) >= 0 or (offset - 4) % 8:
-                raise RuntimeError(f'cannot template {self.type_name}')
-            offsets.append(offset)
-        self.size = _exact_size(data, msg)
-        width = 4 + 8 * -(-(len(data) - 4) // 8)
-        self._buffer = np.zeros(width, dtype=np.uint8)
-        self._buffer[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-        self._index = (np.array(offsets) - 4) // 8
-        check = np.linspace(-3.0, 3.0, count)
-        expected = self._filled(msg, check)
-        stamp_header(expected, 1_234 * _NS + 5)
-        # Compare messages, not bytes: CDR padding bytes are not initialised by rclpy.
-        if deserialize_message(self.build(1_234 * _NS + 5, check), self.msg_type) != expected:
-            raise RuntimeError(f'template of {self.type_name} does not round-trip')
-
-    @staticmethod
-    def _filled(msg: Any, values: np.ndarray) -> Any:
-        """A copy of ``msg`` with its float64 fields set from ``values`` in order."""
-        out = deserialize_message(serialize_message(msg), type(msg))
-        it = iter(values.tolist())
-        _fill(out, it)
-        return out
-
-    def build(self, stamp_ns: int, values: np.ndarray) -> bytes:
-        """Serialised message with ``values`` and ``header.stamp`` = ``stamp_ns``."""
-        buffer = self._buffer.copy()
-        buffer[4:].view('<f8')[self._index] = values
-        struct.pack_into('<iI', buffer, 4, *divmod(int(stamp_ns), _NS))
-        return buffer[:self.size].tobytes()
+    if data[:2] != CDR_LE or len(data) < 12:
+        check_encapsulation(data, 'header-first message')
+        raise ValueError(f'a header-first message has at least 12 bytes, not {len(data)}')
+    sec, nanosec = _TIME.unpack_from(data, STAMP_OFFSET)
+    return sec * _NS + nanosec
 
 
-def _exact_size(data: bytes, msg: Any) -> int:
-    """Length of ``data`` without trailing alignment padding after the last field.
-
-    rclpy's serialiser can leave up to 4 bytes of padding after a message ending in an
-    empty sequence; strict CDR readers (rosbags) reject those bytes, so they are cut
-    while the shorter buffer still deserialises to the same message.
-    """
-    size = len(data)
-    while size > 8:
-        try:
-            if deserialize_message(data[:size - 4], type(msg)) != deserialize_message(
-                    data, type(msg)):
-                break
-        except Exception:  # a truncated buffer is rejected by the deserialiser
-            break
-        size -= 4
-    return size
+#: The time [ns] of a serialised ``rosgraph_msgs/Clock`` (its ``clock`` is first).
+read_clock = read_stamp
 
 
-def _type_name(msg_type: Any) -> str:
+def restamp(data: bytes, ns: int) -> bytes:
+    """A serialised message with ``header.stamp`` set to ``ns`` [ns] (header first)."""
+    return b''.join((data[:STAMP_OFFSET], _TIME.pack(*divmod(int(ns), _NS)),
+                     data[STAMP_OFFSET + 8:]))
+
+
+def with_stamps(block: np.ndarray, stamps: np.ndarray) -> np.ndarray:
+    """Serialised messages (K, size) with ``header.stamp`` of row k = ``stamps[k]`` [ns]."""
+    out = np.ascontiguousarray(block).copy()
+    fields = np.empty((len(stamps), 2), dtype='<u4')
+    fields[:, 0], fields[:, 1] = np.divmod(np.asarray(stamps, dtype=np.int64), _NS)
+    out[:, STAMP_OFFSET:STAMP_OFFSET + 8] = fields.view(np.uint8).reshape(len(stamps), 8)
+    return out
+
+
+def split(block: np.ndarray) -> List[bytes]:
+    """One ``bytes`` per row of serialised messages (K, size), what publish() takes."""
+    raw = block.tobytes()
+    size = block.shape[1]
+    return [raw[i:i + size] for i in range(0, len(raw), size)]
+
+
+def type_name(msg_type: Any) -> str:
+    """``pkg/msg/Name`` of a rosidl message class."""
     module = msg_type.__module__.split('.')
     return f'{module[0]}/{module[1]}/{msg_type.__name__}'
 
 
-def _fill(msg: Any, values: Any) -> bool:
-    """Set the float64 fields of ``msg`` (depth first, serialisation order) from ``values``."""
-    for name, kind in msg.get_fields_and_field_types().items():
-        value = getattr(msg, name)
-        if kind == 'double':
-            try:
-                setattr(msg, name, next(values))
-            except StopIteration:
-                return False
-        elif kind.startswith('sequence<double'):
-            n = len(value)
-            taken = []
-            for _ in range(n):
-                try:
-                    taken.append(next(values))
-                except StopIteration:
-                    break
-            setattr(msg, name, taken + list(value)[len(taken):])
-            if len(taken) < n:
-                return False
-        elif hasattr(value, 'get_fields_and_field_types'):
-            if not _fill(value, values):
-                return False
-    return True
+class _Walk:
+    """Where rclpy's serialiser puts each field of a message object (XCDR1, little endian).
+
+    Fields are aligned to their size relative to the CDR body (after the 4-byte
+    encapsulation header); an empty sequence is not followed by padding. The walk
+    only computes positions, the bytes come from rclpy: :func:`locate` checks that the
+    two agree.
+
+    Attributes:
+        end: size of the serialised message [bytes], encapsulation header included.
+        content: (start, stop) byte ranges holding data; the rest is padding.
+        doubles: (owner, field, offset, count) of every float64 field in order
+            (count None for a scalar field).
+        at: byte offset of every field by path (field names, sequence indices); of a
+            sequence's length word for a sequence.
+        first: byte offset of the first element of every sequence or array by path.
+        time: (Time object, byte offset) of the first ``builtin_interfaces/Time``.
+    """
+
+    def __init__(self, msg: Any) -> None:
+        self.end = 4
+        self.content: List[Tuple[int, int]] = []
+        self.doubles: List[Tuple[Any, str, int, Optional[int]]] = []
+        self.at: Dict[Tuple, int] = {}
+        self.first: Dict[Tuple, int] = {}
+        self.time: Optional[Tuple[Any, int]] = None
+        self._message(msg, ())
+
+    def _take(self, size: int, count: int = 1) -> int:
+        self.end += (4 - self.end) % size
+        start = self.end
+        self.end += size * count
+        self.content.append((start, self.end))
+        return start
+
+    def _message(self, msg: Any, path: Tuple) -> None:
+        for name, kind in msg.get_fields_and_field_types().items():
+            self._field(msg, name, kind, getattr(msg, name), path + (name,))
+
+    def _field(self, owner: Any, name: Optional[str], kind: str, value: Any,
+               path: Tuple) -> None:
+        sequence, array = _SEQUENCE.match(kind), _ARRAY.match(kind)
+        if sequence or array:
+            if sequence:
+                self.at[path] = self._take(4)
+            self._items(owner, name, (sequence or array).group(1), value, path)
+        elif kind in _SIZES:
+            self.at[path] = self._take(_SIZES[kind])
+            if kind == 'double':
+                self.doubles.append((owner, name, self.at[path], None))
+        elif kind.startswith('string'):
+            self.at[path] = self._take(4)
+            self._take(1, len(value.encode('utf-8')) + 1)
+        elif '/' in kind:
+            self.at[path] = self.end
+            if kind == _TIME_TYPE and self.time is None:
+                self.time = (value, self.end + (4 - self.end) % 4)
+            self._message(value, path)
+        else:
+            raise TypeError(f'{path}: the wire layer has no layout for {kind!r}')
+
+    def _items(self, owner: Any, name: Optional[str], kind: str, values: Any,
+               path: Tuple) -> None:
+        self.first[path] = self.end
+        if kind in _SIZES:
+            if len(values):                 # an empty sequence has no padding (Fast-CDR)
+                self.first[path] = self._take(_SIZES[kind], len(values))
+                if kind == 'double':
+                    self.doubles.append((owner, name, self.first[path], len(values)))
+            return
+        for i, value in enumerate(values):
+            self._field(None, None, kind, value, path + (i,))
+        if values and path + (0,) in self.at:
+            self.first[path] = self.at[path + (0,)]
 
 
-class TrajectoryDecoder:
-    """Decode serialised (CDR) ``trajectory_msgs/JointTrajectory`` messages into arrays.
+def _assign(walk: _Walk, values: np.ndarray) -> None:
+    """Set the float64 fields found by ``walk`` (in order) from ``values`` (all of them)."""
+    k = 0
+    for owner, name, _, count in walk.doubles:
+        if count is None:
+            setattr(owner, name, float(values[k]))
+            k += 1
+        else:
+            setattr(owner, name, values[k:k + count].tolist())
+            k += count
 
-    A raw subscription plus this decoder costs a few microseconds per message where
-    rclpy's deserialisation of an 11-point message costs ~160 us (Python objects per
-    point). The byte layout (offsets of every double and stamp) is derived by walking
-    the CDR once and cached; a message is decoded from the cache when its length and
-    every sequence length at the cached offsets agree, else the layout is derived
-    again. ``test/test_biped_sim_node.py`` checks it against ``serialize_message``.
+
+class Layout:
+    """A serialised message and where its values are, taken from rclpy (see :func:`locate`).
+
+    Attributes:
+        data: the message's bytes (uint8), padding zeroed, exact size, stamp 0.
+        index: position of every float64 value (in message order) in doubles after the
+            4-byte encapsulation header.
+        stamp: byte offset of the first ``builtin_interfaces/Time`` (header.stamp).
+        walk: the field positions.
+    """
+
+    def __init__(self, data: np.ndarray, index: np.ndarray, stamp: Optional[int],
+                 walk: _Walk) -> None:
+        self.data, self.index, self.stamp, self.walk = data, index, stamp, walk
+
+
+def locate(msg: Any) -> Layout:
+    """The layout of ``msg`` from rclpy's serialiser, its values and stamp as in ``msg``.
+
+    The message is serialised once as it is (the template bytes) and once with
+    sentinel values (1e9 + 0.5 + i) in its float64 fields and in its first ``Time``;
+    the sentinels are searched for in the bytes and must be exactly where
+    :class:`_Walk` puts them.
+
+    Raises:
+        RuntimeError: rclpy's bytes do not have the expected layout.
+    """
+    copy = deserialize_message(serialize_message(msg), type(msg))
+    walk = _Walk(copy)
+    name = type_name(type(msg))
+    raw = serialize_message(copy)
+    stamp = None if walk.time is None else walk.time[1]
+    expected = np.concatenate([(start - 4) // 8 + np.arange(1 if n is None else n)
+                               for _, _, start, n in walk.doubles] or [np.zeros(0, int)])
+    sentinels = 1.0e9 + 0.5 + np.arange(len(expected))
+    _assign(walk, sentinels)
+    if walk.time is not None:
+        walk.time[0].sec, walk.time[0].nanosec = 1_234_567_891, 987_654_321
+    probe = serialize_message(copy)
+    # Only up to the message's end: rclpy's buffer can hold stale bytes after it.
+    words = np.frombuffer(probe, dtype='<f8', count=(min(walk.end, len(probe)) - 4) // 8,
+                          offset=4)
+    found = np.flatnonzero(np.isin(words, sentinels))
+    if (len(raw) < walk.end or not np.array_equal(found, expected)
+            or not np.array_equal(words[found], sentinels)
+            or any(start % 8 != 4 for _, _, start, _ in walk.doubles)
+            or (stamp is not None and probe.find(_TIME.pack(1_234_567_891, 987_654_321))
+                != stamp)):
+        raise RuntimeError(f"cannot locate the fields of {name} in rclpy's serialisation")
+    data = np.frombuffer(raw, dtype=np.uint8, count=walk.end).copy()
+    mask = np.zeros(walk.end, dtype=bool)
+    mask[:4] = True
+    for start, stop in walk.content:
+        mask[start:stop] = True
+    data[~mask] = 0
+    if stamp is not None:
+        data[stamp:stamp + 8] = 0
+    return Layout(data, expected.astype(np.intp), stamp, walk)
+
+
+class _Block:
+    """Serialised messages of one layout, many at once: values written through a view.
+
+    Every double sits at 4 + 8 i (the CDR body is aligned after the 4-byte
+    encapsulation header), so the values are written through a float64 view of a
+    buffer padded to whole doubles.
+    """
+
+    def __init__(self, data: np.ndarray, index: np.ndarray) -> None:
+        self.template = data
+        self.size = len(data)
+        self._width = 4 + 8 * -(-(self.size - 4) // 8)
+        self._padded = np.zeros(self._width, dtype=np.uint8)
+        self._padded[:self.size] = data
+        self._index = index
+
+    def _fill(self, values: np.ndarray) -> np.ndarray:
+        """Messages (K, size) uint8 from values (K, ...) (flattened in message order)."""
+        out = np.empty((len(values), self._width), dtype=np.uint8)
+        out[:] = self._padded
+        out[:, 4:].view('<f8')[:, self._index] = values.reshape(len(values), -1)
+        return out[:, :self.size]
+
+
+class MessageTemplate(_Block):
+    """Serialised messages of one type and fixed layout, filled from numpy (hot path).
+
+    The layout comes from rclpy's own serialiser (:func:`locate`); :meth:`build` copies
+    the bytes and writes the values and the stamp, :meth:`block` fills many messages at
+    once. The constructor checks the result with :meth:`verify`. About 3 us per message
+    instead of ~35 us for a message object.
+
+    Args:
+        msg: a message whose first ``count`` float64 values (in serialisation order)
+            are to be filled; its other fields are fixed. Its stamp is its first
+            ``builtin_interfaces/Time`` (``header.stamp``).
+        count: number of values.
+
+    Raises:
+        RuntimeError: the layout cannot be determined or does not round-trip.
+    """
+
+    def __init__(self, msg: Any, count: int) -> None:
+        self.msg_type = type(msg)
+        self.type_name = type_name(self.msg_type)
+        layout = locate(msg)
+        if layout.stamp is None or not 0 <= count <= len(layout.index):
+            raise RuntimeError(f'cannot template {self.type_name} with {count} values: it '
+                               f'has {len(layout.index)} float64 values and needs a stamp')
+        super().__init__(layout.data, layout.index[:count])
+        self.stamp_offset = layout.stamp
+        self.count = int(count)
+        self._prototype = serialize_message(msg)
+        self.verify()
+
+    def build(self, stamp_ns: int, values: np.ndarray) -> bytes:
+        """Serialised message with ``values`` and the stamp ``stamp_ns`` [ns]."""
+        buffer = self._padded.copy()
+        buffer[4:].view('<f8')[self._index] = values
+        _TIME.pack_into(buffer, self.stamp_offset, *divmod(int(stamp_ns), _NS))
+        return buffer[:self.size].tobytes()
+
+    def block(self, values: np.ndarray) -> np.ndarray:
+        """Serialised messages (K, size) uint8 from values (K, count), stamps 0."""
+        return self._fill(np.asarray(values, dtype='<f8'))
+
+    def verify(self) -> None:
+        """Check that a built message deserialises (rclpy) to the message it stands for.
+
+        Raises:
+            RuntimeError: it does not.
+        """
+        check = np.linspace(-3.0, 3.0, self.count)
+        expected = deserialize_message(self._prototype, self.msg_type)
+        walk = _Walk(expected)
+        given = np.array([v for owner, name, _, n in walk.doubles
+                          for v in ([getattr(owner, name)] if n is None
+                                    else getattr(owner, name))], dtype=float)
+        _assign(walk, np.concatenate([check, given[self.count:]]))
+        walk.time[0].sec, walk.time[0].nanosec = 1_234, 5
+        # Compare messages, not bytes: rclpy does not initialise CDR padding bytes.
+        if deserialize_message(self.build(1_234 * _NS + 5, check), self.msg_type) != expected:
+            raise RuntimeError(f'template of {self.type_name} does not round-trip')
+
+
+class ClockBytes:
+    """Serialised ``rosgraph_msgs/Clock`` messages (what ``Publisher.publish`` takes).
+
+    The layout is :class:`MessageTemplate`'s (checked through rclpy once); building
+    packs two integers.
+
+    Raises:
+        RuntimeError: the layout cannot be determined or does not round-trip.
     """
 
     def __init__(self) -> None:
-        self._layout: Optional[Dict[str, Any]] = None
+        template = MessageTemplate(Clock(), 0)
+        self._offset = template.stamp_offset
+        self._buffer = bytearray(template.template.tobytes())
 
-    @staticmethod
-    def _walk(data: bytes) -> Dict[str, Any]:
-        """Derive the layout of one message (raises ValueError if malformed)."""
-        u32 = struct.Struct('<I')
-        offset = 4                                    # after the encapsulation header
+    def build(self, ns: int) -> bytes:
+        """The message of time ``ns`` [ns] (>= 0)."""
+        _TIME.pack_into(self._buffer, self._offset, *divmod(int(ns), _NS))
+        return bytes(self._buffer)
 
-        def align(off: int, size: int) -> int:
-            return off + (-(off - 4)) % size
 
-        def read_u32(off: int) -> Tuple[int, int]:
-            off = align(off, 4)
-            return u32.unpack_from(data, off)[0], off + 4
+class PointTemplate:
+    """Serialised ``geometry_msgs/PointStamped`` messages in ``frame_id``, many at once.
 
-        def read_string(off: int) -> Tuple[str, int]:
-            size, off = read_u32(off)
-            return data[off:off + size - 1].decode('utf-8'), off + size
+    Args:
+        frame_id: header.frame_id.
 
-        offset += 8                                   # header.stamp (sec, nanosec)
-        _, offset = read_string(offset)               # header.frame_id
-        count, offset = read_u32(offset)
-        names = []
-        for _ in range(count):
-            name, offset = read_string(offset)
-            names.append(name)
-        points, offset = read_u32(offset)
-        fields = [[] for _ in range(4)]              # double indices per field
-        lengths = []                                  # (byte offset, length) of sequences
-        times = []
-        for _ in range(points):
-            for field in fields:
-                n, offset = read_u32(offset)
-                lengths.append((offset - 4, n))
-                if n:                                 # no padding before an empty sequence
-                    offset = align(offset, 8)
-                field.append((offset - 4) // 8 + np.arange(n))
-                offset += 8 * n
-            offset = align(offset, 4)
-            times.append(offset)
-            offset += 8
-        if offset > len(data):
-            raise ValueError('truncated JointTrajectory')
-        full = [points > 0 and all(len(index) == len(names) for index in field)
-                for field in fields]
-        return {'size': len(data), 'names': tuple(names),
-                'fields': [np.stack(field) if ok else None for field, ok in zip(fields, full)],
-                'lengths': np.array([o // 4 for o, _ in lengths], dtype=np.intp),
-                'counts': np.array([n for _, n in lengths], dtype=np.uint32),
-                'times': np.array(times, dtype=np.intp) // 4}
+    Raises:
+        RuntimeError: the layout cannot be determined or does not round-trip.
+    """
 
-    def decode(self, data: bytes) -> Tuple[int, Tuple[str, ...], np.ndarray, List[np.ndarray]]:
-        """(header stamp [ns], joint names, point times [ns] (N,), [pos, vel, acc, eff]).
+    def __init__(self, frame_id: str) -> None:
+        msg = PointStamped()
+        msg.header.frame_id = frame_id
+        self.frame_id = frame_id
+        self._template = MessageTemplate(msg, 3)
+        self.size = self._template.size
 
-        Each array is (N, joints), or None for a field some point leaves empty.
+    def build(self, xyz: np.ndarray) -> np.ndarray:
+        """Serialised messages (K, size) uint8 from points (K, 3) [m], stamps 0."""
+        return self._template.block(xyz)
 
-        Raises:
-            ValueError: a malformed message.
-        """
-        layout = self._layout
-        words = np.frombuffer(data, dtype='<u4', count=len(data) // 4)
-        if (layout is None or layout['size'] != len(data)
-                or (words[layout['lengths']] != layout['counts']).any()):
-            try:
-                layout = self._layout = self._walk(data)
-            except (struct.error, UnicodeDecodeError, IndexError) as err:
-                raise ValueError(f'malformed JointTrajectory: {err}') from err
-        doubles = np.frombuffer(data, dtype='<f8', count=(len(data) - 4) // 8, offset=4)
-        stamp = int(words[1]) * _NS + int(words[2])
-        t = layout['times']
-        times = stamp + words[t].astype(np.int64) * _NS + words[t + 1]
-        arrays = [None if index is None else doubles[index] for index in layout['fields']]
-        return stamp, layout['names'], times, arrays
+    def verify(self) -> None:
+        """Check the layout against rclpy's deserialiser (raises RuntimeError)."""
+        self._template.verify()
