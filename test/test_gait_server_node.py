@@ -51,7 +51,7 @@ from biped_gait.exceptions import BipedGaitError
 from biped_gait.gait.parameters import AUTO, default_parameters, GaitParameters, PARAMETER_SPECS
 from biped_gait.gait.synthesis import synthesize
 from biped_gait.model.robot import load_robot
-from biped_gait.ros.conversions import read_stamp
+from biped_gait.ros.wire import read_stamp
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -39,7 +39,8 @@ class NodeParameter:
     Attributes:
         default: the value when not set; its type is the parameter's type: a float
             default accepts integer and floating-point values, a tuple of strings makes
-            a string array.
+            a string array; a default among ``alternatives`` (``'auto'``) takes the
+            type of ``limits``.
         description: what it is, with its unit.
         dynamic: settable at run time (else read-only: set at launch).
         limits: closed range ``(minimum, maximum)`` of a number, or None.
@@ -60,14 +61,23 @@ class NodeParameter:
     constraints: str = ''
 
     @property
+    def _typed_default(self) -> Any:
+        """The default, or (when the default is one of ``alternatives``) the lower limit."""
+        if isinstance(self.default, str) and self.default in self.alternatives \
+                and self.limits is not None:
+            return self.limits[0]
+        return self.default
+
+    @property
     def floating(self) -> bool:
         """A floating-point parameter (accepts integers too)."""
-        return isinstance(self.default, float)
+        return isinstance(self._typed_default, float)
 
     @property
     def integer(self) -> bool:
         """An integer parameter."""
-        return isinstance(self.default, int) and not isinstance(self.default, bool)
+        value = self._typed_default
+        return isinstance(value, int) and not isinstance(value, bool)
 
     @property
     def array(self) -> bool:
@@ -80,7 +90,7 @@ class NodeParameter:
         if self.array:
             return 'string array'
         return {bool: 'bool', int: 'integer', float: 'double', str: 'string'}[
-            type(self.default)]
+            type(self._typed_default)]
 
     def with_default(self, default: Any, description: Optional[str] = None
                      ) -> 'NodeParameter':
