@@ -65,7 +65,7 @@ def _nodes(context, *args, **kwargs) -> list:
                parameters=[{**node_parameters(params_file, 'biped_sim'),
                             'record': as_bool('record', arg('record')),
                             'bag_dir': arg('bag_dir'), 'engine': arg('engine'),
-                            'control_rate': float(rate),
+                            'control_rate': rate,
                             'report_topic': 'gait_server/report', **common}])
     driver = Node(package='biped_gait', executable='walk_driver', name='walk_driver',
                   namespace=namespace, output='screen',

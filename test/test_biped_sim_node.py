@@ -35,8 +35,8 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 import yaml
 
-from biped_gait.ros.conversions import read_stamp
-from biped_gait.ros.wire import MessageTemplate, TrajectoryDecoder
+from biped_gait.ros.trajectory_wire import TrajectoryDecoder
+from biped_gait.ros.wire import MessageTemplate, read_stamp
 
 REPO = Path(__file__).resolve().parent.parent
 RATE = 500.0
@@ -424,7 +424,7 @@ def test_the_walk_does_not_depend_on_the_host_speed(procs, tmp_path: Path) -> No
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize('server_params, sim_params, rate', [
     ((), ('engine:=mujoco',), 500),
-    (('control_rate:=1000',), ('control_rate:=1000.0',), 1000)], ids=['mujoco', '1kHz'])
+    (('control_rate:=1000',), ('control_rate:=1000',), 1000)], ids=['mujoco', '1kHz'])
 def test_the_mujoco_engine_and_1khz_walk_through_the_nodes(procs, tmp_path: Path,
                                                            server_params, sim_params,
                                                            rate) -> None:

@@ -38,7 +38,7 @@ from biped_gait.model.robot import load_robot
 from biped_gait.ros.biped_sim import PARAMETERS
 from biped_gait.ros.diagnostics import (BIPED_SIM_THRESHOLDS, GAIT_SERVER_THRESHOLDS,
                                         SimulationHealth)
-from biped_gait.sim.simulator import EventKind, SimEvent
+from biped_gait.sim.sim_types import EventKind, SimEvent
 
 REPO = Path(__file__).resolve().parent.parent
 #: Wall-clock bound [s] of a wait on an event: generous, a slow host only takes longer.
@@ -436,7 +436,7 @@ def test_recorder_level_follows_the_dropped_thresholds(tmp_path: Path, warn: int
     """Dropped above dropped_error: ERROR; else above dropped_warn: WARN; else OK."""
     from rclpy.serialization import serialize_message
 
-    from biped_gait.ros.recorder import GraphRecorder
+    from biped_gait.ros.graph_recorder import GraphRecorder
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=_domain(3))

@@ -64,7 +64,8 @@ def _absolute_names(path: Path) -> list:
     return out
 
 
-@pytest.mark.parametrize('module', ['gait_server', 'recorder', 'biped_sim', 'walk_driver'])
+@pytest.mark.parametrize('module', ['gait_server', 'recorder', 'biped_sim', 'walk_driver',
+                                    'graph_recorder', 'sim_publishers', 'diagnostics'])
 def test_node_names_are_relative(module):
     """A node's topics and services are relative, except the ROS-global ones."""
     names = set(_absolute_names(REPO / 'biped_gait' / 'ros' / f'{module}.py'))

@@ -371,7 +371,7 @@ def test_graph_recorder_embedded_with_direct_writes(tmp_path: Path,
     from std_msgs.msg import String
 
     from biped_gait.bag import encode_tf, TF_TYPE
-    from biped_gait.ros.recorder import GraphRecorder
+    from biped_gait.ros.graph_recorder import GraphRecorder
 
     ticks = iter(range(10 ** 6))
     context = _context(3)
@@ -426,7 +426,7 @@ def test_default_clock_follows_sim_time(tmp_path: Path,
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
 
-    from biped_gait.ros.recorder import GraphRecorder
+    from biped_gait.ros.graph_recorder import GraphRecorder
 
     sim_ns = 42_123_456_789  # [ns] of simulated time, far from the wall clock
     context = _context(3)
@@ -469,7 +469,7 @@ def test_full_queue_drops_and_counts(tmp_path: Path) -> None:
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
-    from biped_gait.ros.recorder import GraphRecorder
+    from biped_gait.ros.graph_recorder import GraphRecorder
 
     context = _context(3)
     try:
@@ -505,7 +505,7 @@ def test_counters_are_exact_under_threads(tmp_path: Path) -> None:
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
-    from biped_gait.ros.recorder import GraphRecorder
+    from biped_gait.ros.graph_recorder import GraphRecorder
 
     previous = sys.getswitchinterval()
     sys.setswitchinterval(1e-6)  # switch threads as often as possible: races show
@@ -565,6 +565,40 @@ def test_split_parameters_describe_their_ranges(tmp_path: Path) -> None:
     (count,) = size.integer_range
     assert (count.from_value, count.to_value, count.step) == (0, 2 ** 63 - 1, 1)
     assert '0 = never' in duration.description and '0 = never' in size.description
+
+
+@pytest.mark.timeout(120)
+def test_recorder_publishes_its_bag_health_on_diagnostics(tmp_path: Path) -> None:
+    """The recorder node reports its bag on /diagnostics: 'recorder: bag', OK, its path."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from biped_gait.ros.recorder import Recorder
+
+    # Recorder() uses the default context: init it for this test only.
+    rclpy.init(args=['--ros-args', '-p', f'bag_dir:={tmp_path / "health"}'],
+               domain_id=int(_domain(3)))
+    got: List[Any] = []
+    try:
+        node = Recorder()
+        listener = Node('diagnostics_listener')
+        listener.create_subscription(DiagnosticArray, '/diagnostics', got.append, 10)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.add_node(listener)
+        _spin_until(executor, lambda: bool(got))
+        path = str(node.writer.path)
+        node.finish()
+        node.destroy_node()
+        listener.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    (status,) = got[0].status
+    assert status.name == 'recorder: bag' and status.level == DiagnosticStatus.OK
+    values = {kv.key: kv.value for kv in status.values}
+    assert values['bag'] == path and values['dropped'] == '0'
 
 
 @pytest.mark.timeout(240)

@@ -1,8 +1,8 @@
-"""Health on ``/diagnostics``: status builders and thresholds of gait_server and biped_sim.
+"""Health on ``/diagnostics``: status builders and thresholds of the package's nodes.
 
-Both nodes publish a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` every
-:data:`PERIOD` seconds of **wall** time (a timer on the steady clock: simulated time
-can stand still, a health report must not), stamped with the node's clock
+gait_server, biped_sim and recorder publish a ``diagnostic_msgs/DiagnosticArray`` on
+``/diagnostics`` every :data:`PERIOD` seconds of **wall** time (a timer on the steady
+clock: simulated time can stand still, a health report must not), stamped with the node's clock
 (simulated time with ``use_sim_time``). Each status is named ``<node>: <part>``, its
 ``hardware_id`` is the robot's name and its values are ``KeyValue`` strings. Levels:
 
@@ -26,17 +26,20 @@ factor``                       ``diagnostics.min_real_time_fraction`` times the 
 ``biped_sim: recorder``        ERROR: more than ``diagnostics.dropped_error`` messages
                                dropped or a write error; WARN: more than
                                ``diagnostics.dropped_warn`` dropped; else OK
+``recorder: bag``              the same, for the ``recorder`` node's bag
 =============================  ===============================================================
 
 The thresholds are read-only node parameters with ranged descriptors
-(:data:`GAIT_SERVER_THRESHOLDS`, :data:`BIPED_SIM_THRESHOLDS`).
+(:data:`GAIT_SERVER_THRESHOLDS`, :data:`BIPED_SIM_THRESHOLDS`, :data:`RECORDER_THRESHOLDS`);
+:func:`publish_periodically` is the timer of biped_sim and recorder.
 """
 
 import math
 import threading
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Tuple
+from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 
 from biped_gait.ros.param_specs import INT64_MAX, NodeParameter
 
@@ -73,6 +76,11 @@ BIPED_SIM_THRESHOLDS: Dict[str, NodeParameter] = {
         limits=(0, INT64_MAX)),
 }
 
+#: recorder's thresholds: biped_sim's for its embedded recorder (one declaration).
+RECORDER_THRESHOLDS: Dict[str, NodeParameter] = {
+    name: BIPED_SIM_THRESHOLDS[name]
+    for name in ('diagnostics.dropped_warn', 'diagnostics.dropped_error')}
+
 
 def _text(value: object) -> str:
     if isinstance(value, float):
@@ -94,6 +102,30 @@ def diagnostic_array(stamp_ns: int, statuses: Iterable[DiagnosticStatus]) -> Dia
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
     msg.status = list(statuses)
     return msg
+
+
+def publish_periodically(node: Any, statuses: Callable[[], List[DiagnosticStatus]],
+                         stamp_ns: Callable[[], int]) -> Any:
+    """Publish ``statuses()`` on ``/diagnostics`` every :data:`PERIOD` s of wall time.
+
+    The timer runs on the steady clock (simulated time can stand still); nothing is
+    published when ``statuses()`` is empty (e.g. the node is finishing).
+
+    Args:
+        node: the ``rclpy.node.Node``.
+        statuses: the node's statuses now.
+        stamp_ns: the stamp [ns] on the node's clock (simulated time or wall clock).
+
+    Returns:
+        The timer.
+    """
+    publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+    def publish() -> None:
+        now = statuses()
+        if now:
+            publisher.publish(diagnostic_array(stamp_ns(), now))
+    return node.create_timer(PERIOD, publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def stream_status(name: str, hardware_id: str, stats: Mapping[str, object], *,
@@ -245,7 +277,7 @@ class SimulationHealth:
 
     A fall is an error until a reset request, an overrun (the simulation stopped) and a
     failed simulation process are errors for good, a lost stream is a warning until it
-    resumes. Events are :class:`biped_gait.sim.simulator.SimEvent`; their kinds are compared
+    resumes. Events are :class:`biped_gait.sim.sim_types.SimEvent`; their kinds are compared
     by value (``EventKind.FALL.value == 'fall'``), so that this module (and the recorder
     that uses it) does not import the simulator.
     """

@@ -1,13 +1,16 @@
-"""The simulation process of biped_sim: its entry point, inbox and settings.
+"""The simulation process of biped_sim: its handle, entry point, inbox and settings.
 
 The node (:mod:`biped_gait.ros.biped_sim`) starts :func:`worker` in a child process
-(``multiprocessing``, spawn) that runs :class:`~biped_gait.sim.sim_runtime.SimulationLoop`.
-The stream reaches it as raw bytes (:class:`StreamMessage`, no pickled arrays) and is
-decoded there (:class:`StreamInbox`); :func:`runtime_settings` turns the node's
-parameter values into the loop's settings.
+(``multiprocessing``, spawn) that runs :class:`~biped_gait.sim.sim_runtime.SimulationLoop`;
+:class:`SimulationProcess` is the node's handle on it (spawn, inbox queue, result
+pipe, the Ready handshake, stop/kill/join at the end). The stream reaches it as raw
+bytes (:class:`StreamMessage`, no pickled arrays) and is decoded there
+(:class:`StreamInbox`); :func:`runtime_settings` turns the node's parameter values
+into the loop's settings.
 """
 
 import math
+import multiprocessing
 import os
 import signal
 import threading
@@ -18,12 +21,12 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 from biped_gait.model.joints import JOINT_NAMES
-from biped_gait.ros.wire import TrajectoryDecoder
+from biped_gait.ros.trajectory_wire import TrajectoryDecoder
 from biped_gait.sim.controller import ControllerGains
 from biped_gait.sim.runtime_messages import (ClockMode, Failure, FinalStats, LogRecord, Ready,
                                              RuntimeSettings, StreamPoints)
 from biped_gait.sim.sim_runtime import SimulationLoop
-from biped_gait.sim.simulator import SimulatorConfig
+from biped_gait.sim.sim_types import SimulatorConfig
 from biped_gait.thread_names import name_os_threads
 
 
@@ -110,6 +113,75 @@ class StreamInbox:
         return StreamPoints(times, pos, vel, acc, eff, message.received)
 
 
+class SimulationProcess:
+    """The node's handle on the simulation process: started and handshaken here.
+
+    Messages go to the child through a queue (:meth:`send`, never blocks); what it
+    sends back (``sim_runtime`` messages: tick batches, events, logs, final stats)
+    comes out of :meth:`recv`. :meth:`stop` asks the loop to end; :meth:`close` waits
+    for the process and kills it if it does not end.
+
+    Args:
+        settings: the loop's settings (:func:`runtime_settings`).
+        start_timeout: wall time [s] to wait for the child's Ready.
+
+    Raises:
+        RuntimeError: the process did not start within ``start_timeout`` or failed
+            while starting (with the child's traceback).
+    """
+
+    def __init__(self, settings: RuntimeSettings, start_timeout: float = 30.0) -> None:
+        context = multiprocessing.get_context('spawn')
+        self._conn, child = context.Pipe(duplex=False)
+        self._inbox = context.Queue()
+        self._stop = context.Event()
+        self._process = context.Process(target=worker,
+                                        args=(settings, self._inbox, child, self._stop),
+                                        name='biped_sim_dynamics', daemon=True)
+        self._process.start()
+        child.close()
+        if not self._conn.poll(start_timeout):
+            self._process.kill()
+            raise RuntimeError(f'the simulation process did not start within '
+                               f'{start_timeout:g} s')
+        ready = self._conn.recv()
+        if not isinstance(ready, Ready):
+            raise RuntimeError(f'the simulation process failed:\n{getattr(ready, "text", ready)}')
+
+    @property
+    def pid(self) -> Optional[int]:
+        """The child's process id."""
+        return self._process.pid
+
+    def send(self, message: Any) -> None:
+        """Queue a message for the simulation process (never blocks; dropped once closed)."""
+        try:
+            self._inbox.put_nowait(message)
+        except (ValueError, OSError):
+            pass                                     # closed: shutting down
+
+    def recv(self) -> Any:
+        """The next message of the simulation process (blocks).
+
+        Raises:
+            EOFError, OSError: the process ended (its end of the pipe is closed).
+        """
+        return self._conn.recv()
+
+    def stop(self) -> None:
+        """Ask the simulation loop to end (it sends its FinalStats)."""
+        self._stop.set()
+
+    def close(self, timeout: float = 3.0) -> None:
+        """Close the inbox, wait ``timeout`` [s] for the process, then kill it."""
+        self._inbox.close()
+        self._inbox.cancel_join_thread()
+        self._process.join(timeout=timeout)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join(timeout=2.0)
+
+
 def worker(settings: RuntimeSettings, inbox: Any, conn: Any, stop: Any) -> None:
     """Entry point of the simulation process (``multiprocessing``, spawn start method)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the node coordinates the shutdown
@@ -125,7 +197,9 @@ def worker(settings: RuntimeSettings, inbox: Any, conn: Any, stop: Any) -> None:
         conn.send(FinalStats(dict(loop.stats, steps=loop.sim.steps)))
     except (EOFError, BrokenPipeError, OSError):
         pass                                         # the node is gone
-    except Exception:                                # noqa: B902 -- report, then end
+    except Exception:  # noqa: B902 -- the process's top level: any failure of the loop
+        # (a bug, a bad robot file, the engine) goes to the node with its traceback,
+        # which logs it and reports the simulation as failed on /diagnostics.
         try:
             conn.send(Failure(traceback.format_exc()))
         except (BrokenPipeError, OSError):

@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -30,6 +31,18 @@ from std_srvs.srv import Trigger
 
 from biped_gait.gait.parameters import read_parameter_file
 from biped_gait.resources import config_path
+from biped_gait.ros.param_specs import check_parameters, declare_parameters, NodeParameter
+
+#: name -> declaration (read-only: set at launch).
+PARAMETERS: Dict[str, NodeParameter] = {
+    'steps': NodeParameter(20, 'touchdowns to walk before ~/stop', limits=(1, 10 ** 6)),
+    'params_file': NodeParameter(str(config_path('gait.yaml')),
+                                 'gait parameter file (YAML) sent to ~/synthesize'),
+    'timeout': NodeParameter(120.0, 'limit of the walk [s] on the node clock (simulated time '
+                                    'with use_sim_time)', limits=(1e-3, 1e7)),
+    'stall_timeout': NodeParameter(120.0, 'wall time [s] the clock may stand still, and the '
+                                          'start-up limit', limits=(1e-3, 1e7)),
+}
 
 
 def parameter_messages(values: Dict[str, object]) -> List[ParameterMsg]:
@@ -60,10 +73,8 @@ class WalkDriver(Node):
                  **kwargs: Any) -> None:
         """Create the service clients and the event subscription (``kwargs``: Node's)."""
         super().__init__('walk_driver', **kwargs)
-        self.declare_parameter('steps', 20)
-        self.declare_parameter('params_file', str(config_path('gait.yaml')))
-        self.declare_parameter('timeout', 120.0)
-        self.declare_parameter('stall_timeout', 120.0)
+        self.add_on_set_parameters_callback(lambda ps: check_parameters(PARAMETERS, ps))
+        declare_parameters(self, PARAMETERS)
         self._synthesize = self.create_client(SetParametersAtomically, f'{server}/synthesize')
         self._start = self.create_client(Trigger, f'{server}/start')
         self._stop = self.create_client(Trigger, f'{server}/stop')
@@ -216,7 +227,12 @@ class WalkDriver(Node):
 def main(args=None) -> int:
     """Run the driver once with its parameters (steps, params_file, timeout)."""
     rclpy.init(args=args)
-    node = WalkDriver()
+    try:
+        node = WalkDriver()
+    except ParameterException as err:
+        rclpy.logging.get_logger('walk_driver').fatal(f'cannot start: {err}')
+        rclpy.try_shutdown()
+        return 1
     code = 0
     try:
         steps = int(node.get_parameter('steps').value)
