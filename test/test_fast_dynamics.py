@@ -20,7 +20,8 @@ from biped_gait.model.joints import SupportLeg
 from biped_gait.model.robot import load_robot
 from biped_gait.sim.controller import ControllerGains, Setpoint, TrackingController
 from biped_gait.sim.setpoint_sources import SetpointTrack
-from biped_gait.sim.simulator import ContactMode, EventKind, HybridSimulator, SimulatorConfig
+from biped_gait.sim.sim_types import ContactMode, EventKind, SimulatorConfig
+from biped_gait.sim.simulator import HybridSimulator
 
 pytestmark = pytest.mark.skipif(kernels() is None, reason='compiled kernels unavailable (numba '
                                 'missing or BIPED_GAIT_JIT=0)')

@@ -51,12 +51,13 @@ from biped_gait.model.joints import SupportLeg
 from biped_gait.model.kinematics import points, unit_derivative
 from biped_gait.model.robot import load_robot, urdf_file
 from biped_gait.sim.setpoint_sources import SetpointTrack
-from biped_gait.sim.simulator import ContactMode, EventKind, HybridSimulator
+from biped_gait.sim.sim_types import ContactMode, EventKind
+from biped_gait.sim.simulator import HybridSimulator
 
 mujoco = pytest.importorskip('mujoco')
 
-from biped_gait.sim.mujoco_engine import (  # noqa: E402, I100
-    build_model, MJ_JOINTS, MujocoSimulator)
+from biped_gait.sim.mujoco_engine import MujocoSimulator  # noqa: E402, I100
+from biped_gait.sim.mujoco_model import build_model, MJ_JOINTS  # noqa: E402
 
 RATE = 500.0
 STEPS = 6

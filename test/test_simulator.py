@@ -23,7 +23,8 @@ from biped_gait.model.joints import actuation_matrix, SupportLeg
 from biped_gait.model.kinematics import swing_tip_jacobian
 from biped_gait.sim.controller import ControllerGains, Setpoint, TrackingController
 from biped_gait.sim.setpoint_sources import BlendedSetpoints, SetpointTrack
-from biped_gait.sim.simulator import (ContactMode, EventKind, HybridSimulator, SimulatorConfig)
+from biped_gait.sim.sim_types import ContactMode, EventKind, SimulatorConfig
+from biped_gait.sim.simulator import HybridSimulator
 
 RATE = 500.0           # control and stream rate [Hz], the node's default
 STEPS = 20

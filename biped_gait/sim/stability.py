@@ -27,7 +27,8 @@ from biped_gait.gait.gait import Gait
 from biped_gait.model.joints import SupportLeg
 from biped_gait.sim.controller import ControllerGains, TrackingController
 from biped_gait.sim.setpoint_sources import SetpointTrack
-from biped_gait.sim.simulator import ContactMode, HybridSimulator, SimulatorConfig
+from biped_gait.sim.sim_types import ContactMode, SimulatorConfig
+from biped_gait.sim.simulator import HybridSimulator
 
 #: Section: this long [s] after the plan's step start (single support, after liftoff).
 SECTION_PHASE = 0.02
