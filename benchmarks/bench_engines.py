@@ -17,7 +17,8 @@ from typing import Dict, List
 from biped_gait.gait.parameters import default_parameters
 from biped_gait.gait.synthesis import synthesize
 from biped_gait.sim.setpoint_sources import SetpointTrack
-from biped_gait.sim.simulator import HybridSimulator, SimulatorConfig
+from biped_gait.sim.sim_types import SimulatorConfig
+from biped_gait.sim.simulator import HybridSimulator
 
 RATE = 500.0
 

@@ -32,7 +32,8 @@ from biped_gait.gait.synthesis import synthesize
 from biped_gait.model.dynamics import Dynamics
 from biped_gait.resources import urdf_path
 from biped_gait.sim.setpoint_sources import SetpointTrack
-from biped_gait.sim.simulator import HybridSimulator, SimulatorConfig
+from biped_gait.sim.sim_types import SimulatorConfig
+from biped_gait.sim.simulator import HybridSimulator
 
 
 def _per_call(fn: Callable[[], object], calls: int, repeat: int = 5) -> float:

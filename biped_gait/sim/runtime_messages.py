@@ -20,7 +20,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from biped_gait.sim.controller import ControllerGains
-from biped_gait.sim.simulator import SimEvent, SimState, SimulatorConfig
+from biped_gait.sim.sim_types import SimEvent, SimState, SimulatorConfig
 
 
 class ClockMode(enum.Enum):

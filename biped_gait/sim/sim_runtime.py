@@ -44,13 +44,13 @@ from biped_gait.exceptions import SimulationError
 from biped_gait.gait.stream import stamp_ns
 from biped_gait.model.robot import load_robot
 from biped_gait.sim.controller import TrackingController
-from biped_gait.sim.mujoco_engine import MujocoSimulator
+from biped_gait.sim.engine import Engine, make_engine
 from biped_gait.sim.pacer import Pacer
 from biped_gait.sim.runtime_messages import (ClockMode, ClockRepeat, EventReport, GainsUpdate,
                                              LogRecord, RateReport, ResetRequest, RuntimeSettings,
                                              StartPermit, StreamPoints, TickBatch, TickReport)
 from biped_gait.sim.setpoint_sources import BlendedSetpoints, SetpointTrack
-from biped_gait.sim.simulator import EventKind, HybridSimulator, SimEvent
+from biped_gait.sim.sim_types import EventKind, SimEvent
 
 NS = 1_000_000_000
 #: While waiting (for the first setpoint, or for the stream in lockstep) the last
@@ -91,10 +91,7 @@ class SimulationLoop:
         self.stop_event = stop
         robot = load_robot(s.robot)
         self.controller = TrackingController(robot, s.gains)
-        if s.engine == 'mujoco':
-            self.sim = MujocoSimulator(robot, self.controller, s.simulator)
-        else:
-            self.sim = HybridSimulator(robot, self.controller, s.simulator)
+        self.sim: Engine = make_engine(s.engine, robot, self.controller, s.simulator)
         self.rate = float(s.control_rate)
         self.period = 1.0 / self.rate
         self.pacer = Pacer(s.real_time_factor, self.period)
