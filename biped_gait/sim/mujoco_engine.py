@@ -36,6 +36,7 @@ import numpy as np
 
 from biped_gait.exceptions import SimulationError
 from biped_gait.model.joints import SupportLeg
+from biped_gait.model.kinematics import hip_position, unit_derivative
 from biped_gait.model.robot import RobotModel
 from biped_gait.sim import engine_rules
 from biped_gait.sim.controller import ControllerGains, Setpoint, TrackingController
@@ -107,11 +108,8 @@ class MujocoSimulator:
             setpoint, self._k, self.config.plan_contact_height, x)
         q = np.asarray(setpoint.positions, dtype=float)
         dq = np.asarray(setpoint.velocities, dtype=float)
-        ln = self.robot.length
-        hip = np.array([stance_x, 0.0]) + ln[0] * np.array([np.sin(theta[0]), np.cos(theta[0])]) \
-            + ln[1] * np.array([np.sin(theta[1]), np.cos(theta[1])])
-        hip_v = (ln[0] * np.array([np.cos(theta[0]), -np.sin(theta[0])]) * dtheta[0]
-                 + ln[1] * np.array([np.cos(theta[1]), -np.sin(theta[1])]) * dtheta[1])
+        hip = np.array([stance_x, 0.0]) + hip_position(theta, self.robot)
+        hip_v = (self.robot.length[:2] * dtheta[:2]) @ unit_derivative(theta[:2])
         mujoco = self._mj
         mujoco.mj_resetData(self.model, self.data)
         d = self.data
