@@ -38,6 +38,7 @@ from biped_gait.exceptions import BipedGaitError
 from biped_gait.gait.parameters import default_parameters, GaitParameters, read_parameter_file
 from biped_gait.gait.synthesis import synthesize
 from biped_gait.resources import config_path
+from biped_gait.sim.engine import ENGINES
 from biped_gait.sim.stability import analyse
 
 NODES = {'gait_server': 'biped_gait.ros.gait_server', 'biped_sim': 'biped_gait.ros.biped_sim'}
@@ -321,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='simulated time per wall time (default 1; 0 = as fast as the '
                              'host allows)')
     parser.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID to use')
-    parser.add_argument('--engine', choices=('paper', 'mujoco'), default='paper',
+    parser.add_argument('--engine', choices=tuple(ENGINES), default='paper',
                         help='dynamics engine of biped_sim (default: the paper model)')
     return parser
 
