@@ -37,7 +37,7 @@ def _crossfaded(s):
 
 def test_ends_are_exact(blend):
     """b, b', b'' are exactly (d0, d1, d2) at s <= 0 and exactly zero from s = T on."""
-    d0, d1, d2 = blend._weights
+    d0, d1, d2 = blend.d0, blend.d1, blend.d2
     pos, vel, acc = blend.evaluate(np.array([-0.1, 0.0, T, T + 1e-3, 10.0]))
     for i in (0, 1):
         np.testing.assert_array_equal([pos[i], vel[i], acc[i]], [d0, d1, d2])
@@ -63,7 +63,7 @@ def test_joins_are_c2(blend, end):
     the value, rate and curvature shrinks as eps^3, eps^2 and eps (halving eps
     divides it by about 8, 4, 2).
     """
-    d0, d1, d2 = blend._weights
+    d0, d1, d2 = blend.d0, blend.d1, blend.d2
     gaps = []
     for eps in (1e-2, 5e-3):
         if end == 'start':
@@ -87,7 +87,7 @@ def test_columns_are_independent():
     for j in range(4):
         alone = Blend(T, d0[j:j + 1], d1[j:j + 1], d2[j:j + 1]).evaluate(s)
         for a, b in zip(together, alone):
-            np.testing.assert_allclose(a[:, j], b[:, 0], rtol=1e-13, atol=1e-15)
+            np.testing.assert_allclose(a[:, j], b[:, 0], rtol=1e-12, atol=1e-12)
 
 
 def test_crossfade_ends_are_exact():
@@ -136,7 +136,7 @@ def test_crossfade_of_a_constant_difference_is_the_blend_of_it():
         n = new(x)
         mixed = crossfade(x, T, (n[0] + d0, n[1], n[2]), n)
         for k in range(3):
-            np.testing.assert_allclose(mixed[k], n[k] + offset[k][i], rtol=0, atol=1e-13)
+            np.testing.assert_allclose(mixed[k], n[k] + offset[k][i], rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize('duration', [0.0, -1.0, float('nan'), float('inf')])

@@ -23,9 +23,18 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from biped_gait.arrays import readonly
 from biped_gait.model.polynomial import smoothstep
 
 Triple = Tuple[np.ndarray, np.ndarray, np.ndarray]
+
+#: Ascending coefficients in u of H0, H1, H2 (columns): 1 - h(u), and the quintics of
+#: a unit rate and a unit curvature at u = 0, all three with a triple zero at u = 1.
+_BASIS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.5], [-10.0, -6.0, -1.5],
+                   [15.0, 8.0, 1.5], [-6.0, -3.0, -0.5]])
+_BASIS_RATE = np.vstack([_BASIS[1:] * np.arange(1.0, 6.0)[:, None], np.zeros((1, 3))])
+_BASIS_CURVATURE = np.vstack([_BASIS_RATE[1:] * np.arange(1.0, 6.0)[:, None], np.zeros((1, 3))])
+_POWERS = np.arange(6)
 
 
 def _duration(duration: float) -> float:
@@ -39,6 +48,10 @@ class Blend:
     """A difference (d0, d1, d2) at the switch, decaying to zero over ``duration`` (module doc).
 
     Immutable after construction, so any thread may evaluate it.
+
+    Attributes:
+        duration: T [s].
+        d0, d1, d2: the difference, its rate and curvature at the switch (read-only).
 
     Args:
         duration: T [s], finite and > 0.
@@ -60,13 +73,15 @@ class Blend:
             if value.shape != d0.shape:
                 raise ValueError(f'blend {name}: shape {value.shape} but d0 has {d0.shape}')
             rows.append(value)
-        self._weights = np.stack(rows)          # (3, M): d0, d1, d2
-        self._weights.setflags(write=False)
-
-    @property
-    def d0(self) -> np.ndarray:
-        """The difference at the switch (M,)."""
-        return self._weights[0]
+        t = self.duration
+        d0, d1, d2 = (readonly(row) for row in rows)
+        self.d0, self.d1, self.d2 = d0, d1, d2
+        #: (6, M) ascending coefficients in u = s / T of b, b' and b''.
+        self._coefficients = tuple(
+            readonly(basis @ np.stack(weights)) for basis, weights in (
+                (_BASIS, (d0, t * d1, t * t * d2)),
+                (_BASIS_RATE, (d0 / t, d1, t * d2)),
+                (_BASIS_CURVATURE, (d0 / (t * t), d1 / t, d2))))
 
     def evaluate(self, s: np.ndarray) -> Triple:
         """b, b', b'' (N, M) at times ``s`` (N,) [s] since the switch.
@@ -76,25 +91,13 @@ class Blend:
         """
         s = np.asarray(s, dtype=float)
         t = self.duration
-        u = np.clip(s / t, 0.0, 1.0)
-        active = s < t
-        w = self._weights
-        value = np.zeros((len(u), w.shape[1]))
-        rate, curvature = value.copy(), value.copy()
-        if np.any(active):
-            u = u[active]
-            v = 1.0 - u
-            v2 = v * v
-            v3 = v2 * v
-            h = np.stack([1.0 - smoothstep(u), t * u * v3 * (1.0 + 3.0 * u),
-                          0.5 * t * t * u * u * v3], 1)
-            dh = np.stack([-smoothstep(u, 1) / t, v2 * (1.0 + u * (2.0 - 15.0 * u)),
-                           0.5 * t * u * v2 * (2.0 - 5.0 * u)], 1)
-            ddh = np.stack([-smoothstep(u, 2) / (t * t), -12.0 * u * v * (3.0 - 5.0 * u) / t,
-                            v * (1.0 + u * (10.0 * u - 8.0))], 1)
-            value[active] = h @ w
-            rate[active] = dh @ w
-            curvature[active] = ddh @ w
+        width = self._coefficients[0].shape[1]
+        if not len(s) or s.min() >= t:
+            zero = np.zeros((len(s), width))
+            return zero, zero.copy(), zero.copy()
+        powers = np.clip(s / t, 0.0, 1.0)[:, None] ** _POWERS
+        active = (s < t)[:, None]
+        value, rate, curvature = (np.where(active, powers @ c, 0.0) for c in self._coefficients)
         return value, rate, curvature
 
 
