@@ -3,12 +3,13 @@
 Hot paths of the stream: building a 64-tick chunk of ``joint_trajectory`` (11 points:
 setpoint plus a horizon of 10, all four fields) with its ``~/zmp`` and ``~/com``
 blocks as the gait server's producer does; encoding one ``joint_states`` and one
-``/clock`` message as biped_sim does; decoding one streamed message as the
-simulation process does; and the template of a 1400-point cycle (the ``~/gait``
-service path). The old modules are loaded from a ``git worktree add /tmp/wire_base
-3e305df`` when it exists (``--base``), else from ``git show 3e305df:...`` into a
-temporary directory. Times are the best of interleaved rounds; the ratio new/old is
-what counts (<= 1: at least as fast).
+``/clock`` message as biped_sim does; reading one ``/clock`` as the gait server
+does; decoding one streamed message as the simulation process does; and the
+template of a 1400-point cycle (the ``~/gait`` service path). The old modules are
+loaded from a ``git worktree add /tmp/wire_base 3e305df`` when it exists
+(``--base``), else from ``git show 3e305df:...`` into a temporary directory. Times
+are the best of interleaved rounds; the ratio new/old (the median of the rounds'
+ratios) is what counts (<= 1: at least as fast).
 """
 
 import argparse
@@ -19,7 +20,7 @@ import sys
 import tempfile
 import time
 from types import ModuleType, SimpleNamespace
-from typing import Callable, Dict, List
+from typing import Callable, Dict, List, Tuple
 
 import numpy as np
 
@@ -53,16 +54,26 @@ def load_old(base: Path = DEFAULT_BASE) -> Dict[str, ModuleType]:
     return out
 
 
-def best(cases: Dict[str, Callable[[], object]], number: int, rounds: int) -> Dict[str, float]:
-    """Best mean time [us] per call of each case over ``rounds`` interleaved rounds."""
+def best(cases: Dict[str, Callable[[], object]], number: int, rounds: int
+         ) -> Tuple[Dict[str, float], float]:
+    """Best mean time [us] per call of each case, and the median ratio new/old.
+
+    The cases are timed one after the other in each of ``rounds`` rounds; the ratio
+    of a round compares two runs a few milliseconds apart (a shared machine's load
+    drifts more slowly than that).
+    """
     times = {name: float('inf') for name in cases}
+    ratios = []
     for _ in range(rounds):
+        this = {}
         for name, call in cases.items():
             start = time.perf_counter()
             for _ in range(number):
                 call()
-            times[name] = min(times[name], (time.perf_counter() - start) / number * 1e6)
-    return times
+            this[name] = (time.perf_counter() - start) / number * 1e6
+            times[name] = min(times[name], this[name])
+        ratios.append(this['new'] / this['old'])
+    return times, float(np.median(ratios))
 
 
 def _window(points: int, ticks: int) -> SimpleNamespace:
@@ -92,7 +103,7 @@ def run(quick: bool = False, base: Path = DEFAULT_BASE) -> List[Dict[str, object
     from biped_gait.ros import conversions, trajectory_wire, wire
 
     old = load_old(base)
-    rounds = 5 if quick else 15
+    rounds = 7 if quick else 31
     window = _window(11, 64)
     stamps = 10 ** 18 + np.arange(64, dtype=np.int64) * 2_000_000
     old_trajectory = old['conversions'].TrajectoryTemplate(JOINT_NAMES, 11, 500)
@@ -106,6 +117,7 @@ def run(quick: bool = False, base: Path = DEFAULT_BASE) -> List[Dict[str, object
     js_old, js_new = old['wire'].MessageTemplate(state, 18), wire.MessageTemplate(state, 18)
     values = np.linspace(-1.0, 1.0, 18)
     clock_old, clock_new = old['clock_source'].ClockBytes(), wire.ClockBytes()
+    clock_bytes = clock_new.build(10 ** 18 + 5)
     message = new_trajectory.stamped(new_trajectory.build(
         *(np.random.default_rng(2).normal(size=(1, 11, 6)) for _ in range(4))),
         stamps[:1])[0].tobytes()
@@ -119,6 +131,9 @@ def run(quick: bool = False, base: Path = DEFAULT_BASE) -> List[Dict[str, object
          lambda: js_old.build(123, values), lambda: js_new.build(123, values), 2000),
         ('clock', 'encode one /clock', lambda: clock_old.build(123),
          lambda: clock_new.build(123), 5000),
+        ('read_clock', 'read the time of one /clock (raw subscription)',
+         lambda: old['clock_source'].read_clock(clock_bytes), lambda: wire.read_clock(clock_bytes),
+         5000),
         ('decode_trajectory', 'decode one joint_trajectory (11 points)',
          lambda: decoder_old.decode(message), lambda: decoder_new.decode(message), 1000),
         ('cycle_template', 'template of a 1400-point cycle (~/gait; warm cache)',
@@ -127,14 +142,14 @@ def run(quick: bool = False, base: Path = DEFAULT_BASE) -> List[Dict[str, object
     ]
     rows = []
     for name, what, call_old, call_new, number in cases:
-        times = best({'old': call_old, 'new': call_new}, max(1, number // (4 if quick else 1)),
-                     rounds)
+        times, ratio = best({'old': call_old, 'new': call_new},
+                            max(1, number // (4 if quick else 1)), rounds)
         rows += [{'benchmark': f'wire.{name}.old', 'value': times['old'], 'unit': 'us',
                   'note': f'{what}; git {BASE_REVISION}'},
                  {'benchmark': f'wire.{name}.new', 'value': times['new'], 'unit': 'us',
                   'note': what},
-                 {'benchmark': f'wire.{name}.ratio', 'value': times['new'] / times['old'],
-                  'unit': 'new/old', 'note': 'target <= 1 (best of interleaved rounds)'}]
+                 {'benchmark': f'wire.{name}.ratio', 'value': ratio, 'unit': 'new/old',
+                  'note': f'median over {rounds} interleaved rounds; target <= 1'}]
     return rows
 
 

@@ -17,7 +17,7 @@ from typing import Dict, List
 
 HERE = Path(__file__).resolve().parent
 SUITES = ('bench_synthesis', 'bench_gait_server', 'bench_simulator', 'bench_engines',
-          'bench_recorder', 'bench_graph', 'bench_sweep', 'bench_demo')
+          'bench_recorder', 'bench_graph', 'bench_sweep', 'bench_demo', 'bench_wire')
 
 
 def machine() -> Dict[str, str]:

@@ -15,6 +15,7 @@ from typing import Dict, List, Optional, Tuple, Union
 import numpy as np
 
 from biped_gait.analysis.figures import pyplot
+from biped_gait.gait import report_payload
 from biped_gait.model.joints import absolute_angles, JOINT_NAMES, SupportLeg
 from biped_gait.model.kinematics import points
 from biped_gait.model.robot import RobotModel
@@ -56,7 +57,7 @@ class WalkRecord:
     events: List[Dict[str, str]]
     recorder: Dict[str, str]
     counts: Dict[str, int]
-    report: Dict[str, str]
+    report: Dict[str, object]
 
 
 def find_mcaps(bag: Union[str, Path]) -> List[Path]:
@@ -111,7 +112,7 @@ def read_walk(bag: Union[str, Path]) -> WalkRecord:
     events = [{kv.key: kv.value for kv in s.values} | {'name': s.name, 'message': s.message}
               for m in series['events'] for s in m.status]
     recorder = metadata.get('recorder_stats', {})
-    report = ({kv.key: kv.value for s in series['report'][-1].status for kv in s.values}
+    report = (report_payload.decode(kv for s in series['report'][-1].status for kv in s.values)
               if series['report'] else {})
     grf = series['grf_left']
     return WalkRecord(

@@ -10,7 +10,7 @@ deserialised message, cached while the message shape stays. Times in ns.
 """
 
 import functools
-from typing import List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from rclpy.serialization import deserialize_message
@@ -165,6 +165,7 @@ class TrajectoryTemplate(_Block):
         # Index (in doubles after the header) of every value, (point, field, joint) order.
         super().__init__(data, ((offsets[:, :, None] - 4) // 8
                                 + np.arange(len(self.joint_names))).reshape(-1))
+        self._rows: Dict[int, np.ndarray] = {}        # build_window's rows by tick count
 
     def build(self, positions: np.ndarray, velocities: Optional[np.ndarray] = None,
               accelerations: Optional[np.ndarray] = None,
@@ -180,7 +181,9 @@ class TrajectoryTemplate(_Block):
         """Messages of the first ``count`` ticks of ``window`` (rows i .. i + points - 1)."""
         fields = np.stack([getattr(window, _SETPOINT_ATTRIBUTES[name]) for name in self.fields],
                           axis=1)
-        rows = np.arange(count)[:, None] + np.arange(self.points)
+        rows = self._rows.get(count)
+        if rows is None:
+            rows = self._rows[count] = np.arange(count)[:, None] + np.arange(self.points)
         return self._fill(fields[rows])
 
     def stamped(self, block: np.ndarray, stamps: np.ndarray) -> np.ndarray:
@@ -255,7 +258,7 @@ class _Shape:
         lengths = [walk.at[('points', j, name)] for j in range(points) for name in POINT_FIELDS]
         self.lengths = np.array(lengths, dtype=np.intp) // 4
         self.counts = np.array([len(getattr(p, name)) for p in msg.points
-                                for name in POINT_FIELDS], dtype=np.uint32)
+                                for name in POINT_FIELDS], dtype='<u4').tobytes()
         # The words (sec, nanosec) of every point's time_from_start, (points, 2).
         self.times = np.array([walk.at[('points', j, 'time_from_start', 'sec')]
                                for j in range(points)], dtype=np.intp)[:, None] // 4 + [0, 1]
@@ -278,7 +281,7 @@ class _Shape:
 
     def matches(self, data: bytes, words: np.ndarray) -> bool:
         """Whether ``data`` has this shape (size, sequence lengths, names, frame)."""
-        return (len(data) == self.size and (words[self.lengths] == self.counts).all()
+        return (len(data) == self.size and words[self.lengths].tobytes() == self.counts
                 and data[self._fixed[0]:self._fixed[1]] == self._fixed_bytes)
 
 
@@ -305,7 +308,8 @@ class TrajectoryDecoder:
         Raises:
             ValueError: a malformed message, or one not in little-endian CDR.
         """
-        check_encapsulation(data, _TYPE)
+        if len(data) < 4 or data[0] != 0 or data[1] != 1:
+            check_encapsulation(data, _TYPE)
         shape = self._shape
         words = np.frombuffer(data, dtype='<u4', count=len(data) // 4)
         if shape is None or not shape.matches(data, words):

@@ -17,6 +17,7 @@ in ns; the stamp helpers apply to messages whose first field is a ``Header`` (or
 
 import re
 import struct
+import threading
 from typing import Any, Dict, List, Optional, Tuple
 
 from geometry_msgs.msg import PointStamped
@@ -32,6 +33,10 @@ STAMP_OFFSET = 4
 #: The encapsulation header's representation identifier we write and read: plain CDR,
 #: little endian (``00 01``; the two option bytes that follow are not interpreted).
 CDR_LE = b'\x00\x01'
+# The encapsulation header's first two bytes read as one little-endian word, then the
+# stamp (sec, nanosec): what read_stamp unpacks at once.
+_HEADER_STAMP = struct.Struct('<H2xiI')
+_CDR_LE_WORD = int.from_bytes(CDR_LE, 'little')
 _SIZES = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1, 'int16': 2,
           'uint16': 2, 'int32': 4, 'uint32': 4, 'float': 4, 'int64': 8, 'uint64': 8,
           'double': 8}
@@ -61,12 +66,15 @@ def read_stamp(data: bytes) -> int:
     """``header.stamp`` [ns] of a serialised message (raw subscriptions).
 
     Raises:
-        ValueError: not little-endian CDR (the encapsulation header).
+        ValueError: not little-endian CDR (the encapsulation header), or too short.
     """
-    if data[:2] != CDR_LE or len(data) < 12:
+    try:
+        kind, sec, nanosec = _HEADER_STAMP.unpack_from(data)
+    except struct.error:
+        raise ValueError(f'a header-first message has at least 12 bytes, not {len(data)}'
+                         ) from None
+    if kind != _CDR_LE_WORD:
         check_encapsulation(data, 'header-first message')
-        raise ValueError(f'a header-first message has at least 12 bytes, not {len(data)}')
-    sec, nanosec = _TIME.unpack_from(data, STAMP_OFFSET)
     return sec * _NS + nanosec
 
 
@@ -82,7 +90,7 @@ def restamp(data: bytes, ns: int) -> bytes:
 
 def with_stamps(block: np.ndarray, stamps: np.ndarray) -> np.ndarray:
     """Serialised messages (K, size) with ``header.stamp`` of row k = ``stamps[k]`` [ns]."""
-    out = np.ascontiguousarray(block).copy()
+    out = block.copy(order='C')                     # one copy, contiguous
     fields = np.empty((len(stamps), 2), dtype='<u4')
     fields[:, 0], fields[:, 1] = np.divmod(np.asarray(stamps, dtype=np.int64), _NS)
     out[:, STAMP_OFFSET:STAMP_OFFSET + 8] = fields.view(np.uint8).reshape(len(stamps), 8)
@@ -265,13 +273,21 @@ class _Block:
         self._padded = np.zeros(self._width, dtype=np.uint8)
         self._padded[:self.size] = data
         self._index = index
+        # Consecutive doubles (a Point, a Pose) are written as one run of bytes (faster).
+        contiguous = 0 < len(index) <= 64 and bool(np.all(np.diff(index) == 1))
+        self._run = slice(4 + 8 * int(index[0]), 4 + 8 * (int(index[0]) + len(index))) \
+            if contiguous else None
 
     def _fill(self, values: np.ndarray) -> np.ndarray:
         """Messages (K, size) uint8 from values (K, ...) (flattened in message order)."""
         out = np.empty((len(values), self._width), dtype=np.uint8)
         out[:] = self._padded
-        out[:, 4:].view('<f8')[:, self._index] = values.reshape(len(values), -1)
-        return out[:, :self.size]
+        if self._run is not None:
+            out[:, self._run] = np.ascontiguousarray(values, dtype='<f8').view(
+                np.uint8).reshape(len(values), -1)
+        else:
+            out[:, 4:].view('<f8')[:, self._index] = values.reshape(len(values), -1)
+        return out if self._width == self.size else out[:, :self.size]
 
 
 class MessageTemplate(_Block):
@@ -302,19 +318,26 @@ class MessageTemplate(_Block):
         super().__init__(layout.data, layout.index[:count])
         self.stamp_offset = layout.stamp
         self.count = int(count)
+        self._lock = threading.Lock()
+        self._scratch = self._padded.copy()
+        self._values = self._scratch[4:].view('<f8')
         self._prototype = serialize_message(msg)
         self.verify()
 
     def build(self, stamp_ns: int, values: np.ndarray) -> bytes:
-        """Serialised message with ``values`` and the stamp ``stamp_ns`` [ns]."""
-        buffer = self._padded.copy()
-        buffer[4:].view('<f8')[self._index] = values
-        _TIME.pack_into(buffer, self.stamp_offset, *divmod(int(stamp_ns), _NS))
-        return buffer[:self.size].tobytes()
+        """Serialised message with ``values`` and the stamp ``stamp_ns`` [ns].
+
+        Thread-safe: the message is built in one buffer under a lock (every call
+        writes all the values and the stamp, the other bytes never change).
+        """
+        with self._lock:
+            self._values[self._index] = values
+            _TIME.pack_into(self._scratch, self.stamp_offset, *divmod(int(stamp_ns), _NS))
+            return self._scratch[:self.size].tobytes()
 
     def block(self, values: np.ndarray) -> np.ndarray:
         """Serialised messages (K, size) uint8 from values (K, count), stamps 0."""
-        return self._fill(np.asarray(values, dtype='<f8'))
+        return self._fill(np.asarray(values))
 
     def verify(self) -> None:
         """Check that a built message deserialises (rclpy) to the message it stands for.
@@ -338,8 +361,8 @@ class MessageTemplate(_Block):
 class ClockBytes:
     """Serialised ``rosgraph_msgs/Clock`` messages (what ``Publisher.publish`` takes).
 
-    The layout is :class:`MessageTemplate`'s (checked through rclpy once); building
-    packs two integers.
+    The layout is :class:`MessageTemplate`'s (checked through rclpy once); a message
+    is one ``struct.pack`` of the bytes before the time, the time and the bytes after.
 
     Raises:
         RuntimeError: the layout cannot be determined or does not round-trip.
@@ -347,13 +370,16 @@ class ClockBytes:
 
     def __init__(self) -> None:
         template = MessageTemplate(Clock(), 0)
-        self._offset = template.stamp_offset
-        self._buffer = bytearray(template.template.tobytes())
+        data = template.template.tobytes()
+        offset = template.stamp_offset
+        self._fixed = (data[:offset],) + ((data[offset + 8:],) if len(data) > offset + 8
+                                          else ())
+        self._struct = struct.Struct(f'<{offset}siI' + ''.join(
+            f'{len(part)}s' for part in self._fixed[1:]))
 
     def build(self, ns: int) -> bytes:
         """The message of time ``ns`` [ns] (>= 0)."""
-        _TIME.pack_into(self._buffer, self._offset, *divmod(int(ns), _NS))
-        return bytes(self._buffer)
+        return self._struct.pack(self._fixed[0], *divmod(int(ns), _NS), *self._fixed[1:])
 
 
 class PointTemplate:
@@ -375,7 +401,7 @@ class PointTemplate:
 
     def build(self, xyz: np.ndarray) -> np.ndarray:
         """Serialised messages (K, size) uint8 from points (K, 3) [m], stamps 0."""
-        return self._template.block(xyz)
+        return self._template._fill(xyz)
 
     def verify(self) -> None:
         """Check the layout against rclpy's deserialiser (raises RuntimeError)."""
