@@ -22,7 +22,7 @@ from biped_gait.gait.synthesis import synthesize  # noqa: E402
 from biped_gait.model.joints import JOINT_NAMES  # noqa: E402
 from biped_gait.model.robot import load_robot  # noqa: E402
 from biped_gait.ros.stream_chunks import CHUNK_TICKS, ChunkBuilder  # noqa: E402
-from biped_gait.ros.tick_streamer import TickStreamer  # noqa: E402
+from biped_gait.ros.tick_streamer import START_DELAY, TickStreamer  # noqa: E402
 from biped_gait.ros.trajectory_wire import TrajectoryTemplate  # noqa: E402
 from biped_gait.ros.wire import PointTemplate  # noqa: E402
 
@@ -241,9 +241,10 @@ def test_requests_act_after_the_ticks_sent_and_their_horizon(prepared, builder):
 
 
 def test_wall_clock_sends_consecutive_ticks_from_the_given_stamp(prepared, builder):
-    """use_sim_time false: ticks 0, 1, ... stamped start + k/rate; statistics count them."""
+    """use_sim_time false: ticks 0, 1, ... stamped now + delay + k/rate; statistics count them."""
     recorder = Recorder()
-    s = streamer(prepared, builder, recorder, sim_time=False, start_stamp_ns=START_NS)
+    s = streamer(prepared, builder, recorder, sim_time=False,
+                 now_ns=lambda: START_NS - int(START_DELAY * 1e9))
     s.start()
     try:
         assert wait_for(lambda: len(recorder.sent) >= 100)

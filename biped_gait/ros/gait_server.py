@@ -75,7 +75,7 @@ from biped_gait.ros.gait_server_parameters import (normalise, PARAMETERS, reques
 from biped_gait.ros.param_specs import declare_parameters
 from biped_gait.ros.server_reports import ServerReports
 from biped_gait.ros.stream_chunks import Chunk, ChunkBuilder
-from biped_gait.ros.tick_streamer import START_DELAY, TickStreamer
+from biped_gait.ros.tick_streamer import TickStreamer
 from biped_gait.ros.trajectory_wire import TrajectoryTemplate
 from biped_gait.ros.wire import PointTemplate, read_clock, restamp
 from biped_gait.thread_names import name_os_threads
@@ -189,11 +189,10 @@ class GaitServer(Node):
         aux_rate = int(values['aux_rate'])
         self._aux_every = 1 if aux_rate <= 0 else max(int(round(self._rate / aux_rate)), 1)
         self._restamp_setpoints = self._sim_time and values['stamp_mode'] == 'setpoint'
-        start = 0 if self._sim_time else self._now_ns() + int(START_DELAY * 1e9)
         return TickStreamer(
             GaitStream(prepared, self._horizon, bool(values['autostart'])),
             ChunkBuilder(trajectory, point, self._rate).build, self._send, self._rate,
-            self._horizon, sim_time=self._sim_time, start_stamp_ns=start,
+            self._horizon, sim_time=self._sim_time, now_ns=self._now_ns,
             realtime_priority=int(values['realtime_priority']), ready=self._heard,
             markers=self._publish_markers, context_ok=self.context.ok,
             logger=self.get_logger())

@@ -84,8 +84,9 @@ class TickStreamer:
         rate: control rate [Hz].
         horizon: look-ahead points per message (requests act after them).
         sim_time: follow :meth:`clock` (True) or the wall clock (False).
-        start_stamp_ns: wall clock: the stamp of tick 0 [ns] (tick 0 is sent
-            :data:`START_DELAY` after construction).
+        now_ns: wall clock: the node's clock [ns]; tick 0 is stamped ``now_ns()`` +
+            :data:`START_DELAY` and sent :data:`START_DELAY` after construction (both
+            read at one moment, so a stamp is its tick's deadline).
         realtime_priority: wall clock: SCHED_FIFO priority of the stream thread
             (0: normal scheduling).
         ready: simulated time: whether tick 0 may be anchored (someone listens).
@@ -97,7 +98,7 @@ class TickStreamer:
     """
 
     def __init__(self, stream: GaitStream, build: Build, publish: Publish, rate: int,
-                 horizon: int, *, sim_time: bool, start_stamp_ns: int = 0,
+                 horizon: int, *, sim_time: bool, now_ns: Callable[[], int] = time.time_ns,
                  realtime_priority: int = 0, ready: Callable[[], bool] = lambda: True,
                  markers: Optional[Markers] = None,
                  context_ok: Callable[[], bool] = lambda: True, logger: Any = None) -> None:
@@ -127,13 +128,13 @@ class TickStreamer:
         self._state_lock = threading.Lock()
         self._tick = -1
         self._current: Optional[Tuple[Chunk, int]] = None
-        self._t0 = 0 if sim_time else int(start_stamp_ns)
         self._lateness = np.zeros(STATS_WINDOW)
         self._late_ticks = 0
         self._max_lateness = 0.0
         self._realtime = False
         self._stream_error = ''
         self._m0 = time.perf_counter() + START_DELAY     # deadline of tick 0 [s]
+        self._t0 = 0 if sim_time else now_ns() + int(START_DELAY * 1e9)     # its stamp [ns]
         self._halt = threading.Event()
         self._threads = [threading.Thread(target=self._stream_loop, name='gait_stream',
                                           daemon=True),
