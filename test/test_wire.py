@@ -210,7 +210,7 @@ def test_the_decoder_reads_rclpy_and_rosbags_serialisations(points, joints, with
     msg = _trajectory(points, joints, with_effort, points)
     decoder = TrajectoryDecoder()
     # rclpy's buffer can run past the message (stale bytes), which rosbags refuses.
-    exact = serialize_message(msg)[:wire._Walk(msg).end]
+    exact = serialize_message(msg)[:wire.FieldOffsets(msg).end]
     theirs = STORE.deserialize_cdr(exact, 'trajectory_msgs/msg/JointTrajectory')
     for data in (serialize_message(msg), bytes(STORE.serialize_cdr(
             theirs, 'trajectory_msgs/msg/JointTrajectory'))):

@@ -16,14 +16,15 @@ import numpy as np
 from rclpy.serialization import deserialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from biped_gait.arrays import readonly
 from biped_gait.gait.setpoints import Setpoints
 from biped_gait.ros.conversions import duration, POINT_FIELDS, STREAM_PARAMETERS, time_msg
-from biped_gait.ros.wire import (_Block, _Walk, check_encapsulation, Layout, locate,
-                                 with_stamps)
+from biped_gait.ros.wire import (check_encapsulation, FieldOffsets, Layout, locate,
+                                 MessageBlock, with_stamps)
 
 _NS = 1_000_000_000
 _TYPE = 'trajectory_msgs/msg/JointTrajectory'
-# The Setpoints attribute (biped_gait.gait.stream) that fills each field.
+# The Setpoints attribute (biped_gait.gait.setpoints) that fills each field.
 _SETPOINT_ATTRIBUTES = {'positions': 'positions', 'velocities': 'velocities',
                         'accelerations': 'accelerations', 'effort': 'efforts'}
 
@@ -97,8 +98,8 @@ def _head(joint_names: Tuple[str, ...], points: int, frame_id: str,
         if (second[1] - second[0]) % 8 or (data[second[1]:].tobytes()
                                            != data[second[0]:second[1]].tobytes()):
             return None
-    return (layout.data, _offsets(layout, points, fields), times,
-            layout.walk.at[('points',)], second)
+    return (readonly(layout.data), readonly(_offsets(layout, points, fields)),
+            readonly(times), layout.walk.at[('points',)], second)
 
 
 def _trajectory_layout(joint_names: Sequence[str], points: int, rate: float, frame_id: str,
@@ -111,7 +112,8 @@ def _trajectory_layout(joint_names: Sequence[str], points: int, rate: float, fra
     starts in (its positions are a non-empty double sequence, aligned to 8), so from
     the second point on every point has the same bytes but its time. rclpy serialises
     (at most) three points, once per names, frame and fields (cached); the rest copy
-    the second, then every time is written at once. A 1400-point cycle takes ~0.1 ms.
+    the second, then every time is written at once (no Python loop over the points:
+    the ~/gait cycle of 1400 points is built on the service path).
     """
     head = _head(tuple(joint_names), min(points, 3), frame_id, tuple(fields))
     if head is None:                                    # (cannot happen: see above)
@@ -129,7 +131,7 @@ def _trajectory_layout(joint_names: Sequence[str], points: int, rate: float, fra
     return _with_times(out, np.concatenate([times[:1], times[1] + shift]), rate), full
 
 
-class TrajectoryTemplate(_Block):
+class TrajectoryTemplate(MessageBlock):
     """Serialised JointTrajectory with ``points`` points of the chosen ``fields``.
 
     Point ``j`` has ``time_from_start`` = round(j * 1e9 / rate) ns; fields not chosen
@@ -248,7 +250,7 @@ class _Shape:
             msg = deserialize_message(data, JointTrajectory)
         except RuntimeError as err:           # rclpy's RMWError: not a JointTrajectory
             raise ValueError(f'malformed {_TYPE}: {err}') from err
-        walk = _Walk(msg)
+        walk = FieldOffsets(msg)
         joints, points = len(msg.joint_names), len(msg.points)
         self.size = len(data)
         self.names = tuple(msg.joint_names)

@@ -5,14 +5,15 @@ biped_sim's ``joint_states`` and auxiliary topics, ``/clock``): rclpy's own seri
 gives the bytes and the layout. A prototype message is serialised by
 ``rclpy.serialization.serialize_message`` with sentinel values in its float64 fields
 and header stamp, and the offsets of those values are found in the bytes
-(:func:`locate`); :class:`_Walk` says which bytes are alignment padding (rclpy leaves
-them uninitialised, they are zeroed) and must agree with the sentinels. A template
-then fills many messages at once with one numpy assignment (the gait server builds 64
-ticks per chunk); each template checks its output with ``deserialize_message`` once.
-:class:`TrajectoryDecoder` reads a raw ``JointTrajectory`` into arrays after checking
-the CDR encapsulation header, with the layout of rclpy's deserialised message. Times
-in ns; the stamp helpers apply to messages whose first field is a ``Header`` (or a
-``Time``, as ``rosgraph_msgs/Clock``).
+(:func:`locate`); :class:`FieldOffsets` says which bytes are alignment padding (rclpy
+leaves them uninitialised, they are zeroed) and must agree with the sentinels. A
+template then fills many messages at once with one numpy assignment (the gait server
+builds 64 ticks per chunk); each template checks its output with
+``deserialize_message`` once. Decoding checks the CDR encapsulation header
+(:func:`check_encapsulation`). ``JointTrajectory``, whose number of points varies, is
+built on this in :mod:`biped_gait.ros.trajectory_wire`. Times in ns; the stamp
+helpers apply to messages whose first field is a ``Header`` (or a ``Time``, as
+``rosgraph_msgs/Clock``).
 """
 
 import re
@@ -110,13 +111,13 @@ def type_name(msg_type: Any) -> str:
     return f'{module[0]}/{module[1]}/{msg_type.__name__}'
 
 
-class _Walk:
+class FieldOffsets:
     """Where rclpy's serialiser puts each field of a message object (XCDR1, little endian).
 
     Fields are aligned to their size relative to the CDR body (after the 4-byte
-    encapsulation header); an empty sequence is not followed by padding. The walk
-    only computes positions, the bytes come from rclpy: :func:`locate` checks that the
-    two agree.
+    encapsulation header); an empty sequence has no padding for its (absent)
+    elements. The walk only computes positions, the bytes come from rclpy:
+    :func:`locate` checks that the two agree.
 
     Attributes:
         end: size of the serialised message [bytes], encapsulation header included.
@@ -186,7 +187,7 @@ class _Walk:
             self.first[path] = self.at[path + (0,)]
 
 
-def _assign(walk: _Walk, values: np.ndarray) -> None:
+def _assign(walk: FieldOffsets, values: np.ndarray) -> None:
     """Set the float64 fields found by ``walk`` (in order) from ``values`` (all of them)."""
     k = 0
     for owner, name, _, count in walk.doubles:
@@ -210,7 +211,7 @@ class Layout:
     """
 
     def __init__(self, data: np.ndarray, index: np.ndarray, stamp: Optional[int],
-                 walk: _Walk) -> None:
+                 walk: FieldOffsets) -> None:
         self.data, self.index, self.stamp, self.walk = data, index, stamp, walk
 
 
@@ -220,13 +221,13 @@ def locate(msg: Any) -> Layout:
     The message is serialised once as it is (the template bytes) and once with
     sentinel values (1e9 + 0.5 + i) in its float64 fields and in its first ``Time``;
     the sentinels are searched for in the bytes and must be exactly where
-    :class:`_Walk` puts them.
+    :class:`FieldOffsets` puts them.
 
     Raises:
         RuntimeError: rclpy's bytes do not have the expected layout.
     """
     copy = deserialize_message(serialize_message(msg), type(msg))
-    walk = _Walk(copy)
+    walk = FieldOffsets(copy)
     name = type_name(type(msg))
     raw = serialize_message(copy)
     stamp = None if walk.time is None else walk.time[1]
@@ -241,7 +242,7 @@ def locate(msg: Any) -> Layout:
     words = np.frombuffer(probe, dtype='<f8', count=(min(walk.end, len(probe)) - 4) // 8,
                           offset=4)
     found = np.flatnonzero(np.isin(words, sentinels))
-    if (len(raw) < walk.end or not np.array_equal(found, expected)
+    if (len(raw) < walk.end or raw[:2] != CDR_LE or not np.array_equal(found, expected)
             or not np.array_equal(words[found], sentinels)
             or any(start % 8 != 4 for _, _, start, _ in walk.doubles)
             or (stamp is not None and probe.find(_TIME.pack(1_234_567_891, 987_654_321))
@@ -258,7 +259,7 @@ def locate(msg: Any) -> Layout:
     return Layout(data, expected.astype(np.intp), stamp, walk)
 
 
-class _Block:
+class MessageBlock:
     """Serialised messages of one layout, many at once: values written through a view.
 
     Every double sits at 4 + 8 i (the CDR body is aligned after the 4-byte
@@ -290,7 +291,7 @@ class _Block:
         return out if self._width == self.size else out[:, :self.size]
 
 
-class MessageTemplate(_Block):
+class MessageTemplate(MessageBlock):
     """Serialised messages of one type and fixed layout, filled from numpy (hot path).
 
     The layout comes from rclpy's own serialiser (:func:`locate`); :meth:`build` copies
@@ -347,7 +348,7 @@ class MessageTemplate(_Block):
         """
         check = np.linspace(-3.0, 3.0, self.count)
         expected = deserialize_message(self._prototype, self.msg_type)
-        walk = _Walk(expected)
+        walk = FieldOffsets(expected)
         given = np.array([v for owner, name, _, n in walk.doubles
                           for v in ([getattr(owner, name)] if n is None
                                     else getattr(owner, name))], dtype=float)
