@@ -74,10 +74,10 @@ from biped_gait.ros.gait_server_parameters import (normalise, PARAMETERS, reques
                                                    screen)
 from biped_gait.ros.param_specs import declare_parameters
 from biped_gait.ros.server_reports import ServerReports
-from biped_gait.ros.stream_chunks import Chunk, ChunkBuilder
+from biped_gait.ros.stream_chunks import Chunk, ChunkBuilder, ChunkPublisher
 from biped_gait.ros.tick_streamer import TickStreamer
 from biped_gait.ros.trajectory_wire import TrajectoryTemplate
-from biped_gait.ros.wire import PointTemplate, read_clock, restamp
+from biped_gait.ros.wire import PointTemplate, read_clock
 from biped_gait.thread_names import name_os_threads
 
 #: GIL switch interval [s] in ``main``: a thread waiting for the GIL (the stream
@@ -109,8 +109,9 @@ class GaitServer(Node):
 
     Threads: the main thread (the executor) owns the parameters, the synthesis, the
     latched topics, ``~/stream_stats`` and ``/diagnostics``; the stream thread calls
-    :meth:`_send` and the producer thread :meth:`_publish_markers` (both owned by the
-    :class:`TickStreamer`, which holds the shared stream state behind its locks).
+    the :class:`ChunkPublisher` and the producer thread :meth:`_publish_markers` (both
+    owned by the :class:`TickStreamer`, which holds the shared stream state behind its
+    locks).
 
     Raises:
         BipedGaitError: the launch parameters (params file, ``-p``) are infeasible,
@@ -187,11 +188,13 @@ class GaitServer(Node):
         point.verify()
         self._markers = SetpointMarkers(self._robot, values['frame_id'])    # producer's
         aux_rate = int(values['aux_rate'])
-        self._aux_every = 1 if aux_rate <= 0 else max(int(round(self._rate / aux_rate)), 1)
-        self._restamp_setpoints = self._sim_time and values['stamp_mode'] == 'setpoint'
+        send = ChunkPublisher(
+            self._pub_trajectory.publish, self._pub_zmp.publish, self._pub_com.publish,
+            1 if aux_rate <= 0 else int(round(self._rate / aux_rate)),
+            restamp_trajectory=self._sim_time and values['stamp_mode'] == 'setpoint')
         return TickStreamer(
             GaitStream(prepared, self._horizon, bool(values['autostart'])),
-            ChunkBuilder(trajectory, point, self._rate).build, self._send, self._rate,
+            ChunkBuilder(trajectory, point, self._rate).build, send, self._rate,
             self._horizon, sim_time=self._sim_time, now_ns=self._now_ns,
             realtime_priority=int(values['realtime_priority']), ready=self._heard,
             markers=self._publish_markers, context_ok=self.context.ok,
@@ -372,20 +375,6 @@ class GaitServer(Node):
         ns = read_clock(data)
         self._driven_clock.update(ns)
         self._streamer.clock(ns)
-
-    def _send(self, tick: int, chunk: Chunk, row: int, stamp: Optional[int]) -> None:
-        """Publish tick ``tick`` (stream thread); ``stamp``: restamp to it [ns] (else None).
-
-        ``joint_trajectory`` every tick (restamped only in ``stamp_mode`` setpoint),
-        ``~/zmp`` and ``~/com`` on the ticks of ``aux_rate``.
-        """
-        data = chunk.trajectories[row]
-        self._pub_trajectory.publish(data if stamp is None or not self._restamp_setpoints
-                                     else restamp(data, stamp))
-        if tick % self._aux_every == 0:
-            for publisher, data in ((self._pub_zmp, chunk.zmp[row]),
-                                    (self._pub_com, chunk.com[row])):
-                publisher.publish(data if stamp is None else restamp(data, stamp))
 
     def _publish_markers(self, chunk: Chunk, row: int, stamp: int) -> None:
         """~/markers of the setpoint published last (producer thread)."""

@@ -8,10 +8,10 @@ makes one from a :meth:`biped_gait.gait.stream.GaitStream.window` with the
 templates of :mod:`biped_gait.ros.trajectory_wire` and
 :mod:`biped_gait.ros.wire`; what ``publish`` takes is then one
 ``bytes`` per message. Stamps [ns] on the stream's clock; points in the ROS frame
-(x forward, z up) [m].
+(x forward, z up) [m]. :class:`ChunkPublisher` sends one tick of a chunk.
 """
 
-from typing import List
+from typing import Any, Callable, List, Optional
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from biped_gait.gait.setpoints import Setpoints
 from biped_gait.gait.stream import stamp_ns
 from biped_gait.ros import conversions
 from biped_gait.ros.trajectory_wire import TrajectoryTemplate
-from biped_gait.ros.wire import PointTemplate, split, with_stamps
+from biped_gait.ros.wire import PointTemplate, restamp, split, with_stamps
 
 #: Ticks pre-built per chunk.
 CHUNK_TICKS = 64
@@ -86,3 +86,44 @@ class ChunkBuilder:
         stamped = [self._trajectory.stamped(blocks[0], stamps)] + \
             [with_stamps(block, stamps) for block in blocks[1:]]
         return Chunk(first, *[split(block) for block in stamped], window, t0)
+
+
+class ChunkPublisher:
+    """Sends one tick of a chunk: ``joint_trajectory`` every tick, ``~/zmp``, ``~/com`` every n.
+
+    The ``publish(tick, chunk, row, stamp)`` callable of
+    :class:`~biped_gait.ros.tick_streamer.TickStreamer` (called by its stream thread
+    only). ``stamp`` [ns] is None when the chunk's stamps are right, else the stamp to
+    write (a chunk built before a re-anchor); the trajectory is restamped only when
+    its stamp is the setpoint's (``stamp_mode`` setpoint), the points always.
+
+    Args:
+        trajectory: publishes serialised ``joint_trajectory`` bytes.
+        zmp: publishes ``~/zmp`` bytes.
+        com: publishes ``~/com`` bytes.
+        aux_every: ticks between ``~/zmp`` and ``~/com`` messages (1: every tick).
+        restamp_trajectory: restamp the trajectory too (``stamp_mode`` setpoint).
+    """
+
+    def __init__(self, trajectory: Callable[[bytes], Any], zmp: Callable[[bytes], Any],
+                 com: Callable[[bytes], Any], aux_every: int = 1,
+                 restamp_trajectory: bool = True) -> None:
+        self._trajectory = trajectory
+        self._zmp = zmp
+        self._com = com
+        self._aux_every = max(int(aux_every), 1)
+        self._restamp_trajectory = restamp_trajectory
+
+    def __call__(self, tick: int, chunk: Chunk, row: int, stamp: Optional[int]) -> None:
+        """Publish tick ``tick`` (row ``row`` of ``chunk``), restamped to ``stamp`` if given."""
+        data = chunk.trajectories[row]
+        self._trajectory(data if stamp is None or not self._restamp_trajectory
+                         else restamp(data, stamp))
+        if tick % self._aux_every:
+            return
+        if stamp is None:
+            self._zmp(chunk.zmp[row])
+            self._com(chunk.com[row])
+        else:
+            self._zmp(restamp(chunk.zmp[row], stamp))
+            self._com(restamp(chunk.com[row], stamp))
