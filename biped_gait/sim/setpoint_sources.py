@@ -10,13 +10,14 @@ hold into a returning stream). Joint arrays are in
 """
 
 import math
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 
 from biped_gait.gait.blend import crossfade
 from biped_gait.model.jit import kernels
 from biped_gait.sim.controller import Setpoint
+from biped_gait.sim.sim_types import SetpointSource
 
 
 class SetpointTrack:
@@ -235,8 +236,8 @@ class BlendedSetpoints:
         duration: blend duration [s] (> 0).
     """
 
-    def __init__(self, first: Callable[[float], Setpoint], second: Callable[[float], Setpoint],
-                 start: float, duration: float) -> None:
+    def __init__(self, first: SetpointSource, second: SetpointSource, start: float,
+                 duration: float) -> None:
         if not duration > 0:
             raise ValueError(f'{duration=} must be > 0 s')
         self.first, self.second = first, second
