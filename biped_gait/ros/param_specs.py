@@ -22,7 +22,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 from rclpy.parameter import Parameter
 
-from biped_gait.bag.writer import DEFAULT_MAX_BAG_DURATION, DEFAULT_MAX_BAG_SIZE
+from biped_gait.bag.split import DEFAULT_MAX_BAG_DURATION, DEFAULT_MAX_BAG_SIZE
 
 #: Largest value of an int64 parameter (``integer_range`` upper bound "no limit").
 INT64_MAX = 2 ** 63 - 1
