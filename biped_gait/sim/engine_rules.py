@@ -196,17 +196,16 @@ def snapshot(time: float, theta: np.ndarray, dtheta: np.ndarray, stance: Support
     normal = st_force[1] + sw_force[1]
     cop = ((st_tip[0] * st_force[1] + st_ankle + sw_tip[0] * sw_force[1] + sw_ankle)
            / normal) if normal > 0 else float('nan')
-    left = stance == SupportLeg.LEFT
-    arrays = {'theta': theta, 'dtheta': dtheta,
-              'positions': joint_positions(theta, stance),
-              'velocities': joint_positions(dtheta, stance),
-              'torques': torque, 'hip': hip,
-              'left_tip': st_tip if left else sw_tip, 'right_tip': sw_tip if left else st_tip,
-              'left_force': st_force if left else sw_force,
-              'right_force': sw_force if left else st_force}
+    if stance == SupportLeg.LEFT:
+        left, right = (st_tip, st_force, st_ankle), (sw_tip, sw_force, sw_ankle)
+    else:
+        left, right = (sw_tip, sw_force, sw_ankle), (st_tip, st_force, st_ankle)
     return SimState(
-        time=time, stance=stance, mode=mode, stance_x=stance_x,
-        left_ankle_torque=st_ankle if left else sw_ankle,
-        right_ankle_torque=sw_ankle if left else st_ankle,
-        cop=float(cop), fallen=fallen,
-        **{name: readonly(value, float) for name, value in arrays.items()})
+        time=time, theta=readonly(theta, float), dtheta=readonly(dtheta, float),
+        stance=stance, mode=mode, stance_x=stance_x,
+        positions=readonly(joint_positions(theta, stance), float),
+        velocities=readonly(joint_positions(dtheta, stance), float),
+        torques=readonly(torque, float), hip=readonly(hip, float),
+        left_tip=readonly(left[0], float), right_tip=readonly(right[0], float),
+        left_force=readonly(left[1], float), right_force=readonly(right[1], float),
+        left_ankle_torque=left[2], right_ankle_torque=right[2], cop=float(cop), fallen=fallen)

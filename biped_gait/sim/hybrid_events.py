@@ -96,7 +96,7 @@ class HybridEvents(PaperDynamics):
         th0, dth0 = self.theta, self.dtheta
         tau, state = 0.0, (th0, dth0)              # already below: contact at the start
         if y0 > 0.0:                               # Illinois regula falsi on [0, h]
-            lo, hi, ylo, yhi, side = 0.0, h, y0, y1, 0
+            lo, hi, ylo, yhi, moved = 0.0, h, y0, y1, 0    # the end moved last: +1 lo, -1 hi
             for _ in range(60):
                 tau = (lo * yhi - hi * ylo) / (yhi - ylo)
                 state = self._rk4(th0, dth0, tgen, tau, False, acc)
@@ -105,12 +105,12 @@ class HybridEvents(PaperDynamics):
                     break
                 if y > 0.0:
                     lo, ylo = tau, y
-                    yhi = 0.5 * yhi if side == 1 else yhi
-                    side = 1
+                    yhi = 0.5 * yhi if moved == 1 else yhi
+                    moved = 1
                 else:
                     hi, yhi = tau, y
-                    ylo = 0.5 * ylo if side == -1 else ylo
-                    side = -1
+                    ylo = 0.5 * ylo if moved == -1 else ylo
+                    moved = -1
         self.theta, self.dtheta = state
         self.time += tau
         self._touchdown(setpoints, events, rule='crossing')

@@ -170,11 +170,12 @@ class HybridSimulator(HybridEvents):
             self.time += duration
             return events
         torque_given = torque
-        if torque is None:
-            torque, setpoint, mid = held_torques(self.controller, self.config, setpoints,
-                                                 self.time, duration, self.theta,
-                                                 self.dtheta, self.stance, self.mode)
-        self.torque = np.asarray(torque, dtype=float)
+        if torque is None:                  # the controller returns a new float array
+            self.torque, setpoint, mid = held_torques(self.controller, self.config, setpoints,
+                                                      self.time, duration, self.theta,
+                                                      self.dtheta, self.stance, self.mode)
+        else:
+            self.torque = np.asarray(torque, dtype=float)
         end = self.time + duration
         if self._kern is not None:
             known = {} if torque_given is not None else {self.time: setpoint}
