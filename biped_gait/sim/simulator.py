@@ -178,10 +178,8 @@ class HybridSimulator(HybridEvents):
             self.torque = np.asarray(torque, dtype=float)
         end = self.time + duration
         if self._kern is not None:
-            known = {} if torque_given is not None else {self.time: setpoint}
-            if torque_given is None and self.config.feedforward_midpoint:
-                known[self.time + 0.5 * duration] = mid
-            self._advance_fast(setpoints, end, events, known)
+            held = None if torque_given is not None else (self.time, duration, setpoint, mid)
+            self._advance_fast(setpoints, end, events, held)
             if self.fallen:
                 self.time = end
             return events
@@ -194,9 +192,15 @@ class HybridSimulator(HybridEvents):
         return events
 
     def _advance_fast(self, setpoints: SetpointSource, end: float, events: List[SimEvent],
-                      known: Dict[float, Setpoint]) -> None:
-        """The loop of :meth:`advance` with the plain steps in the compiled kernel."""
+                      held: Optional[Tuple[float, float, Setpoint, Setpoint]]) -> None:
+        """The loop of :meth:`advance` with the plain steps in the compiled kernel.
+
+        ``held``: (start [s], duration [s], setpoint, feedforward setpoint) the
+        controller used, or None for given torques; the plan rule of double support
+        reuses those setpoints at their times rather than evaluate them again.
+        """
         kern, step = self._kern, self.config.integrator_step
+        known: Optional[Dict[float, Setpoint]] = None
         stalled = 0
         while end - self.time > 1e-12 and not self.fallen:
             stance = int(self.stance)
@@ -204,6 +208,13 @@ class HybridSimulator(HybridEvents):
             tgen = self._b_fast[stance][double] @ self.torque
             qs, planned = self._no_setpoints
             if double:                      # the plan rule needs the setpoint at each step
+                if known is None:
+                    known = {}
+                    if held is not None:
+                        start, duration, setpoint, mid = held
+                        known[start] = setpoint
+                        if self.config.feedforward_midpoint:
+                            known[start + 0.5 * duration] = mid
                 starts = []
                 t = self.time
                 while end - t > 1e-12:
