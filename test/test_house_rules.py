@@ -25,12 +25,13 @@ def _name(path: Path) -> str:
 
 @pytest.mark.parametrize('path', MODULES, ids=_name)
 def test_module_is_at_most_500_lines(path):
+    """No module of the package is longer than MAX_MODULE_LINES lines."""
     lines = len(path.read_text().splitlines())
     assert lines <= MAX_MODULE_LINES, f'{_name(path)}: {lines} lines'
 
 
 def _node_inits(path: Path) -> Dict[str, int]:
-    """class name -> lines of ``__init__`` (signature to last statement) of Node classes."""
+    """Map each Node class name to the lines of ``__init__`` (signature to last statement) of Node classes."""
     tree = ast.parse(path.read_text())
     found = {}
     for cls in ast.walk(tree):
@@ -49,10 +50,12 @@ NODE_FILES: List[Path] = [p for p in MODULES if _node_inits(p)]
 
 
 def test_the_package_has_node_classes():
+    """The scan finds the node classes (else the next test would check nothing)."""
     assert len(NODE_FILES) >= 3
 
 
 @pytest.mark.parametrize('path', NODE_FILES, ids=_name)
 def test_node_init_is_at_most_40_lines(path):
+    """Every Node subclass's __init__ is at most MAX_NODE_INIT_LINES lines."""
     long = {name: n for name, n in _node_inits(path).items() if n > MAX_NODE_INIT_LINES}
     assert not long, f'{_name(path)}: {long}'
