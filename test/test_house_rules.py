@@ -31,7 +31,7 @@ def test_module_is_at_most_500_lines(path):
 
 
 def _node_inits(path: Path) -> Dict[str, int]:
-    """Map each Node class name to the lines of ``__init__`` (signature to last statement) of Node classes."""
+    """Map each Node subclass to the lines of its ``__init__`` (signature to last line)."""
     tree = ast.parse(path.read_text())
     found = {}
     for cls in ast.walk(tree):
