@@ -29,7 +29,7 @@ The simulation runs in a child process (own interpreter and core: inside the nod
 it would share the GIL with the executor and the recorder's writer thread;
 :class:`~biped_gait.ros.sim_process.SimulationProcess`). Setpoints are interpolated
 at the simulator time with cubic Hermite splines from the streamed positions and
-velocities (:class:`~biped_gait.sim.controller.SetpointTrack`). The stream is
+velocities (:class:`~biped_gait.sim.setpoint_sources.SetpointTrack`). The stream is
 subscribed raw and its bytes are decoded with numpy in the child
 (:class:`~biped_gait.ros.sim_process.StreamInbox`); the node's own messages are
 pre-serialised (:class:`~biped_gait.ros.sim_publishers.SimPublishers`). On simulated

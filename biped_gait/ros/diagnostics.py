@@ -31,7 +31,7 @@ factor``                       ``diagnostics.min_real_time_fraction`` times the 
 
 The thresholds are read-only node parameters with ranged descriptors
 (:data:`GAIT_SERVER_THRESHOLDS`, :data:`BIPED_SIM_THRESHOLDS`, :data:`RECORDER_THRESHOLDS`);
-:func:`publish_periodically` is the timer of biped_sim and recorder.
+:func:`publish_periodically` is the timer of all three nodes (gait_server, biped_sim, recorder).
 """
 
 import math

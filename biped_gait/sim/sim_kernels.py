@@ -303,7 +303,7 @@ def run_steps(model, config, theta, dtheta, tgen, double, time, end, qs, planned
 # -- setpoint interpolation -----------------------------------------------------------------
 @njit(**JIT)
 def hermite(times, q, v, a, e, lo, hi, has_effort, t, out):
-    """Interpolated setpoint of :class:`~biped_gait.sim.controller.SetpointTrack` at t [s].
+    """Interpolated setpoint of :class:`~biped_gait.sim.setpoint_sources.SetpointTrack` at t [s].
 
     Fills out (4, 6) with position, velocity, acceleration and effort rows when t
     lies between two points of times[lo:hi] and returns 0; returns -1 before the

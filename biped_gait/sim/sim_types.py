@@ -16,7 +16,8 @@ import numpy as np
 from biped_gait.model.joints import SupportLeg
 from biped_gait.sim.controller import Setpoint
 
-#: Setpoint at any simulator time [s] (e.g. a :class:`~biped_gait.sim.controller.SetpointTrack`).
+#: Setpoint at any simulator time [s] (e.g. a
+#: :class:`~biped_gait.sim.setpoint_sources.SetpointTrack`).
 SetpointSource = Callable[[float], Setpoint]
 
 

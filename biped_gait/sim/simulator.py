@@ -154,7 +154,7 @@ class HybridSimulator(HybridEvents):
 
         Args:
             setpoints: setpoint at any simulator time (e.g. a
-                :class:`~biped_gait.sim.controller.SetpointTrack`); used by the controller
+                :class:`~biped_gait.sim.setpoint_sources.SetpointTrack`); used by the controller
                 and by the contact rules.
             duration: hold interval [s] (integrated in steps of ``integrator_step``).
             torque: joint torques (6,) [N m] to hold instead of the controller's.
