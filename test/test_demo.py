@@ -276,3 +276,14 @@ def test_paper_metadata_and_urdf_attachment(run_dir):
         attachments = {a.name for a in reader.iter_attachments()}
     assert {'gait_parameters', 'gait_report', 'recorder_stats'} <= names
     assert any(a.endswith('.urdf') for a in attachments)
+
+
+def test_the_served_gait_is_the_demos_plan(run_dir):
+    """The server's ~/report in the bag describes the gait the demo planned (cross-check)."""
+    from biped_gait.analysis.walk_analysis import read_walk
+    from biped_gait.gait.parameters import default_parameters, GaitParameters
+    from biped_gait.gait.synthesis import synthesize
+    from biped_gait.ros.demo import plan_mismatches
+    params = GaitParameters.from_mapping(_gait_parameters(run_dir), default_parameters())
+    plan = synthesize(params).report.as_dict()
+    assert plan_mismatches(plan, read_walk(run_dir / 'bag').report) == []

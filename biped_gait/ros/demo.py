@@ -30,7 +30,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Dict, List, Optional
+from typing import Dict, List, Mapping, Optional
 
 from biped_gait.analysis.figures import write_figures
 from biped_gait.analysis.walk_analysis import crop, read_walk, summarize, write_walk_figures
@@ -255,6 +255,38 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Report values the demo's own synthesis and the server's ``~/report`` in the bag must share.
+CROSS_CHECKED = ('T_m', 'V_h1', 'V_h2', 'stability_margin', 'mean_speed', 'peak_joint_torque')
+
+
+def plan_mismatches(plan: Mapping[str, object], served: Mapping[str, object],
+                    tolerance: float = 1e-9) -> List[str]:
+    """Where the gait the server streamed is not the demo's plan.
+
+    The demo synthesises the plan itself (the paper's figures and the return map need
+    the whole gait, which no topic carries); this checks that the server's ``~/report``
+    recorded in the bag describes the same gait, so a figure never shows another one.
+
+    Args:
+        plan: the demo's report (``SynthesisReport.as_dict()``).
+        served: the decoded ``~/report`` of the bag (empty: not recorded).
+        tolerance: largest accepted relative difference of a value.
+
+    Returns:
+        One failure text per differing or missing value; empty if they agree.
+    """
+    if not served:
+        return ['the bag holds no ~/report of the gait server']
+    failures = []
+    for key in CROSS_CHECKED:
+        mine, theirs = plan.get(key), served.get(key)
+        if not isinstance(theirs, (int, float)) or not isinstance(mine, (int, float)) \
+                or abs(theirs - mine) > tolerance * max(1.0, abs(mine)):
+            failures.append(f'the served gait is not the plan: {key} {theirs!r} in the bag, '
+                            f'{mine!r} planned')
+    return failures
+
+
 def _analyse(run_dir: Path, bag_dir: Path, planned, params, args, failures: List[str],
              walked: bool) -> Dict[str, object]:
     """Figures and summary of the run.
@@ -275,6 +307,7 @@ def _analyse(run_dir: Path, bag_dir: Path, planned, params, args, failures: List
     if walked and len(stamps) >= args.steps:
         end = stamps[args.steps - 1] * 1e-9 + planned.gait.parameters.double_support_duration
         record = crop(record, end)
+    failures.extend(plan_mismatches(plan, record.report))
     summary = summarize(record, planned.gait.robot, params.friction_coefficient)
     summary['analysed_until_s'] = None if end is None else round(end, 9)
     summary['plan'] = {k: plan[k] for k in ('stability_margin', 'mean_speed', 'T_m', 'V_h1',
