@@ -51,7 +51,7 @@ def pinocchio_power(gait, robot):
     return biped, phases
 
 
-def test_report_work_and_cost_of_transport_from_pinocchio_torques(request, result, gait,
+def test_report_work_and_cost_of_transport_from_pinocchio_torques(result, gait,
                                                                   pinocchio_power):
     """Work = sum_j int |tau_j q_j'| dt (pinocchio torques, Simpson per phase), 1e-4 rel.
 
@@ -59,12 +59,6 @@ def test_report_work_and_cost_of_transport_from_pinocchio_torques(request, resul
     """
     import pinocchio as pin
     from scipy.integrate import simpson
-    if gait.robot.name == 'rabbit':
-        request.applymarker(pytest.mark.xfail(strict=True, reason=(
-            'synthesis.synthesize/_validate never evaluate the single-support end '
-            "t -> T_S-: the trapezoid of |tau q'| takes the double-support value at "
-            'T_S, so the torque jump at touchdown costs 0.5 dt dP (3.4e-4 of the work '
-            'for RABBIT, 2.6e-5 for the paper robot)')))
     biped, phases = pinocchio_power
     work = sum(float(np.sum(simpson(power, x=t, axis=0))) for t, power in phases)
     r = result.report

@@ -118,16 +118,7 @@ def pinocchio_numbers(gait, robot):
                 cop[double] - s.left_tip[double, 0], s.right_tip[double, 0] - cop[double])))}
 
 
-#: synthesis.synthesize samples the step at 1 kHz "with T_S added", but evaluates t = T_S
-#: as double support: the end of single support (its left limit) is never evaluated.
-MISSES_SS_END = pytest.mark.xfail(strict=True, reason=(
-    'synthesis.synthesize/_validate never evaluate the single-support end t -> T_S-: the '
-    'stance ankle torque peaks there (paper 52.84 N m, reported 52.68; RABBIT 76.05, '
-    'reported 75.96)'))
-
-
-@pytest.mark.parametrize('key, tolerance', [pytest.param('peak_joint_torque', 1e-4,
-                                                         marks=MISSES_SS_END),
+@pytest.mark.parametrize('key, tolerance', [('peak_joint_torque', 1e-4),
                                             ('max_friction_ratio', 1e-4),
                                             ('stability_margin', 1e-5)])
 def test_dynamics_numbers_equal_pinocchio(current, pinocchio_numbers, key, tolerance):

@@ -2,10 +2,12 @@
 
 :func:`synthesize` solves the swing tip (eqs 1-12), chooses V_h1, V_h2 (Section
 2.3 (5)), solves the hip (eqs 13-23), builds the joint profiles (eq 24), and
-checks the whole step at ``rate`` samples per second: reach of every posture,
-double-support ZMP margin > 0, positive normal forces and |F_x/F_y| < mu at every
-tip in contact. Any violation raises :class:`InfeasibleGaitError` naming the
-parameters, the condition, the value and the limit.
+checks the whole step at ``rate`` samples per second plus both sides of touchdown
+(the end of single support, its left limit, and t = T_S in double support): reach
+of every posture, double-support ZMP margin > 0, positive normal forces and
+|F_x/F_y| < mu at every tip in contact. Any violation raises
+:class:`InfeasibleGaitError` naming the parameters, the condition, the value and the
+limit.
 """
 
 from dataclasses import dataclass, field, replace
@@ -28,6 +30,9 @@ from biped_gait.model.zmp import friction_ratio, segment_margin
 
 #: Samples per second used to validate a step and compute the report.
 VALIDATION_RATE = 1000.0
+#: The end of single support is evaluated this long [s] before touchdown (its left limit:
+#: at t = T_S itself the step is in double support).
+SS_END = 1e-9
 
 
 @dataclass(frozen=True)
@@ -136,7 +141,9 @@ def synthesize(params: GaitParameters, robot: Optional[RobotModel] = None,
                 dynamics=Dynamics(robot))
     count = max(int(round(gait.step_duration * rate)), 20)
     t = np.linspace(0.0, gait.step_duration, count + 1)
-    t = np.union1d(t, [p.single_support_duration])
+    # The end of single support is a sample of its own (its left limit, T_S - SS_END):
+    # the stance ankle torque peaks there and jumps at touchdown (t = T_S: double support).
+    t = np.union1d(t, [p.single_support_duration - SS_END, p.single_support_duration])
     ev = evaluate_step(gait, t)
     gait.remember_step(t, ev)
     report = replace(_validate(gait, ev), chosen=dict(chosen))
