@@ -188,12 +188,7 @@ class SimulationLoop:
                 self.flush()
             self.pacer.wait(tick + 1, self._poll)
             self._poll()
-            events += self._step(tick)
-            tick += 1
-            self._send_tick(tick, events)
-            self._report_rate(tick)
-            if self.settings.tick_sleep > 0:
-                time.sleep(self.settings.tick_sleep)
+            tick = self._advance(tick, events)
 
     def _wait_for_first_setpoint(self) -> Optional[int]:
         """SIM mode: publish clock 0 until setpoints arrive and the node permits; first tick.
@@ -282,12 +277,17 @@ class SimulationLoop:
                 self.stats['stream_waits'] += 1
                 self._poll(0.0005)
                 events += self._update_stream()
-            events += self._step(tick)
-            tick += 1
-            self._send_tick(tick, events)
-            self._report_rate(tick)
-            if self.settings.tick_sleep > 0:
-                time.sleep(self.settings.tick_sleep)
+            tick = self._advance(tick, events)
+
+    def _advance(self, tick: int, events: List[SimEvent]) -> int:
+        """Integrate tick ``tick``, send the state at its end and the events; next tick."""
+        events += self._step(tick)
+        tick += 1
+        self._send_tick(tick, events)
+        self._report_rate(tick)
+        if self.settings.tick_sleep > 0:
+            time.sleep(self.settings.tick_sleep)
+        return tick
 
     def _overrun(self, tick: int, lag: float) -> None:
         """WALL mode: too far behind the stream; stop with an error, shift nothing."""
