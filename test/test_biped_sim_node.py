@@ -21,6 +21,7 @@ from typing import Any, Dict, Iterator, List, Optional, Tuple
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from helpers.processes import kill_groups, output
+from helpers.services import call_service
 from helpers.spinning import BackgroundSpin
 from mcap.reader import make_reader
 import numpy as np
@@ -193,14 +194,7 @@ class Listener:
 
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = WAIT) -> Any:
         """Call service ``name``; its response (AssertionError after ``timeout``)."""
-        client = self.node.create_client(srv_type, name)
-        assert client.wait_for_service(timeout_sec=timeout), f'{name} not available'
-        future = client.call_async(request)
-        end = time.monotonic() + timeout
-        while not future.done() and time.monotonic() < end:
-            time.sleep(0.05)
-        assert future.done(), f'{name}: no response within {timeout} s'
-        return future.result()
+        return call_service(self.node.create_client(srv_type, name), name, request, timeout)
 
     def wait_for_clock(self, ns: int, timeout: float, procs: List[subprocess.Popen]) -> None:
         """Wait until /clock reaches ``ns``."""

@@ -23,6 +23,7 @@ from typing import Any, Dict, Iterator, List, Optional, Tuple
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from helpers.blocked_writer import BlockedWriter
 from helpers.processes import kill_groups, output
+from helpers.services import call_service
 from helpers.spinning import BackgroundSpin
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
@@ -138,13 +139,7 @@ class Listener:
         """Call service ``name`` (waiting for it, bounded); its response."""
         client = self.node.create_client(service_type, name)
         try:
-            assert client.wait_for_service(timeout_sec=WAIT), f'{name} not available'
-            future = client.call_async(request)
-            end = time.monotonic() + WAIT
-            while not future.done() and time.monotonic() < end:
-                time.sleep(0.02)
-            assert future.done(), f'{name}: no response within {WAIT} s'
-            return future.result()
+            return call_service(client, name, request, WAIT)
         finally:
             self.node.destroy_client(client)
 

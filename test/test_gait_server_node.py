@@ -28,6 +28,7 @@ from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
+from helpers.services import call_service
 from helpers.sim_clock import SimClock
 from helpers.spinning import BackgroundSpin
 from hypothesis import given, HealthCheck, settings, strategies as st
@@ -220,13 +221,7 @@ class Client:
 
     def call(self, service: str, request: Any, timeout: float = WAIT) -> Any:
         """Call a service and wait (bounded) for the response."""
-        client = self.clients[service]
-        assert client.wait_for_service(timeout_sec=timeout), f'{service} not available'
-        done = threading.Event()
-        future = client.call_async(request)
-        future.add_done_callback(lambda _: done.set())
-        assert done.wait(timeout), f'{service}: no response within {timeout} s'
-        return future.result()
+        return call_service(self.clients[service], service, request, timeout)
 
     def synthesize(self, values: Dict[str, Any], service: str = 'synthesize') -> Any:
         """Call ``service`` (SetParametersAtomically): the SetParametersResult."""
