@@ -11,7 +11,7 @@ the gait's world (x forward, y up) maps to ROS (x, 0, y).
 """
 
 from dataclasses import dataclass
-from typing import Any, Dict, Iterable, List, Mapping, Tuple, Union
+from typing import Any, Dict, List, Mapping, Tuple, Union
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -167,17 +167,6 @@ def _status(name: str, level: int, message: str, hardware_id: str,
             values: List[KeyValue]) -> DiagnosticStatus:
     return DiagnosticStatus(level=bytes([level]), name=name, message=message,
                             hardware_id=hardware_id, values=values)
-
-
-def diagnostic_array(stamp: int, statuses: Iterable[Tuple[str, int, str, str,
-                                                          Mapping[str, object]]]
-                     ) -> DiagnosticArray:
-    """Build a DiagnosticArray of (name, level, message, hardware_id, values) statuses."""
-    msg = DiagnosticArray()
-    msg.header.stamp = time_msg(stamp)
-    for name, level, message, hardware_id, values in statuses:
-        msg.status.append(_status(name, level, message, hardware_id, flatten(values)))
-    return msg
 
 
 def report_array(stamp: int, report: Mapping[str, object], requested: Mapping[str, object],

@@ -41,6 +41,7 @@ from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Tuple
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 
+from biped_gait.ros.conversions import stamp_header
 from biped_gait.ros.param_specs import INT64_MAX, NodeParameter
 
 #: Report period [s] of wall time.
@@ -99,7 +100,7 @@ def status(name: str, level: bytes, message: str, hardware_id: str,
 def diagnostic_array(stamp_ns: int, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
     """The ``/diagnostics`` message: ``statuses`` stamped ``stamp_ns`` [ns] (node clock)."""
     msg = DiagnosticArray()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    stamp_header(msg, stamp_ns)
     msg.status = list(statuses)
     return msg
 

@@ -71,10 +71,10 @@ class ServerReports:
     def stream_stats(self, stamp: int, stats: Mapping[str, object]) -> DiagnosticArray:
         """``~/stream_stats``: the stream's statistics, ERROR on a stopped stream thread."""
         level = 2 if stats['stream_error'] else 0 if stats['late_ticks'] == 0 else 1
-        return conversions.diagnostic_array(stamp, [(
-            'gait_server: stream', level,
-            f'{stats["ticks_published"]} ticks, {stats["late_ticks"]} late',
-            self._hardware_id, stats)])
+        return diagnostics.diagnostic_array(stamp, [DiagnosticStatus(
+            level=bytes([level]), name='gait_server: stream',
+            message=f'{stats["ticks_published"]} ticks, {stats["late_ticks"]} late',
+            hardware_id=self._hardware_id, values=conversions.flatten(stats))])
 
     def statuses(self, stats: Mapping[str, object], clock_age: Optional[float], now: float
                  ) -> List[DiagnosticStatus]:

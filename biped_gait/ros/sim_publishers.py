@@ -70,6 +70,7 @@ from biped_gait.model.joints import JOINT_NAMES
 from biped_gait.model.robot import RobotModel
 from biped_gait.model.urdf import link_frames
 from biped_gait.ros.clock_source import DrivenClock
+from biped_gait.ros.conversions import stamp_header
 from biped_gait.ros.diagnostics import SimulationHealth
 from biped_gait.ros.wire import ClockBytes, MessageTemplate
 from biped_gait.sim.runtime_messages import (ClockRepeat, EventReport, RateReport, TickBatch,
@@ -101,11 +102,6 @@ try:                                        # not in the wheels: /tf goes only t
     from tf2_msgs.msg import TFMessage
 except ImportError:                         # pragma: no cover - depends on the install
     TFMessage = None
-
-
-def _set_stamp(header: Any, ns: int) -> None:
-    """Set a ``std_msgs/Header``'s stamp to ``ns`` [ns]."""
-    header.stamp.sec, header.stamp.nanosec = divmod(int(ns), _NS)
 
 
 def quaternion_y(angle: float) -> Tuple[float, float, float, float]:
@@ -322,7 +318,7 @@ class SimPublishers:
             msg = TFMessage()
             for ns, parent, child, xyz, quat in transforms:
                 t = TransformStamped()
-                _set_stamp(t.header, ns)
+                stamp_header(t, ns)
                 t.header.frame_id, t.child_frame_id = parent, child
                 t.transform.translation.x, t.transform.translation.y, \
                     t.transform.translation.z = xyz
@@ -335,7 +331,7 @@ class SimPublishers:
                        t_now: float) -> DiagnosticArray:
         """One status per event; ``now`` [ns] is the ROS time of simulator time ``t_now``."""
         msg = DiagnosticArray()
-        _set_stamp(msg.header, now)
+        stamp_header(msg, now)
         for event in events:
             stamp = now + int(round((event.time - t_now) * _NS))
             values = [KeyValue(key='kind', value=event.kind.value),
