@@ -43,6 +43,8 @@ START_DELAY = 0.05
 STATS_WINDOW = 1000
 #: How long a waiting thread sleeps before it looks at the halt flag again [s].
 _POLL = 0.1
+#: Wall time [s] before tick 0 after which the stream thread says, once, what it waits for.
+_WAIT_REPORT = 10.0
 
 #: ``publish(tick, chunk, row, restamp)``: send tick ``tick`` (row ``row`` of
 #: ``chunk``); ``restamp`` is None when the chunk's stamps are right, else the stamp
@@ -301,6 +303,7 @@ class TickStreamer:
         lead_ns = stamp_ns(0, self.lead_ticks, self._rate)
         rate = self._rate
         tick, t0, anchored = 0, 0, False
+        report_at = time.monotonic() + _WAIT_REPORT
         while not self._halt.is_set():
             with self._clock_cond:
                 while not self._halt.is_set() and (
@@ -308,6 +311,9 @@ class TickStreamer:
                             not self._clock_back and anchored
                             and stamp_ns(t0, tick, rate) - lead_ns > self._clock_ns)):
                     self._clock_cond.wait(_POLL)
+                    if not anchored and time.monotonic() > report_at:
+                        report_at = float('inf')
+                        self._report_waiting()
                 if self._halt.is_set():
                     break
                 clock = self._clock_ns
@@ -334,6 +340,14 @@ class TickStreamer:
                     self._current = (chunk, row)
                     self._tick = tick
                 tick += 1
+
+    def _report_waiting(self) -> None:
+        """Say, once, why tick 0 has not been sent yet (under ``_clock_cond``)."""
+        if self._logger is not None:
+            self._logger.info(
+                f'tick 0 not sent after {_WAIT_REPORT:g} s of wall time: /clock '
+                f'{"seen" if self._clock_ns is not None else "not seen"}, stream subscriber '
+                f'{"present" if self._ready() else "absent"}; still waiting')
 
     def _follow_wall_clock(self) -> None:
         """Publish tick after tick at absolute deadlines; never skip one."""

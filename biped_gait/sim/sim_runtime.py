@@ -65,6 +65,8 @@ _COVER_EPS = 1e-9
 #: ``publish_batch`` ticks, held at most this long [s] of wall time. A batch is sent
 #: before every wait for the stream, so the lockstep never waits for a held tick.
 BATCH_LATENCY = 0.005
+#: Wall time [s] without a first setpoint after which the loop says, once, what it waits for.
+WAIT_REPORT = 10.0
 
 
 class SimulationLoop:
@@ -204,8 +206,14 @@ class SimulationLoop:
         first_rx = None
         start = None
         self._clock_sent = -math.inf
+        report_at = time.monotonic() + WAIT_REPORT
         while not self.stop:
             self._poll(0.01)
+            if first_rx is None and time.monotonic() > report_at:
+                report_at = math.inf
+                self._log('info', f'no joint_trajectory setpoint after {WAIT_REPORT:g} s of '
+                          f'wall time (start permitted: {self.permitted}; clock 0 published: '
+                          f'{self._clock_sent > -math.inf}); still waiting')
             if self.pending and start is None:
                 start = max(int(self.pending[0].times_ns[0]), 0)
             if self._merge() and first_rx is None:
